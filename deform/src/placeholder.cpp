@@ -1,0 +1,1 @@
+// Removed once deform has sources.

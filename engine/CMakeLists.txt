@@ -1,0 +1,7 @@
+# treecage::engine — everything around the core: procedural generator, import/export,
+# the animation timeline, collision diagnostics, rendering.
+file(GLOB engine_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
+treecage_module(NAME engine
+    SOURCES ${engine_sources}
+    PUBLIC_DEPS treecage::model treecage::deform
+    PRIVATE_DEPS TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX)
