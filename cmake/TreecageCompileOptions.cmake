@@ -3,6 +3,8 @@ add_library(treecage_compile_options INTERFACE)
 add_library(treecage::compile_options ALIAS treecage_compile_options)
 target_compile_features(treecage_compile_options INTERFACE cxx_std_20)
 target_compile_options(treecage_compile_options INTERFACE
+    # No silent FMA contraction: results must be bit-identical across ISAs and builds.
+    -ffp-contract=off
     -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion
     $<$<BOOL:${TREECAGE_WARNINGS_AS_ERRORS}>:-Werror>
     $<$<BOOL:${TREECAGE_NATIVE}>:-march=native>)
