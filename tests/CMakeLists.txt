@@ -9,7 +9,7 @@ target_link_libraries(treecage_test_support PUBLIC treecage::engine GTest::gtest
                       PRIVATE treecage::compile_options)
 
 # One executable per tests/<module>/test_*.cpp, its tests registered with ctest.
-foreach(module model engine deform sim)
+foreach(module model engine deform sim demos)
     file(GLOB module_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/test_*.cpp)
     foreach(source ${module_tests})
         get_filename_component(name ${source} NAME_WE)
