@@ -1,0 +1,57 @@
+// The float kernel for any x86-64 (SSE2, 4 lanes) or, elsewhere, plain GCC vector code.
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
+#include "detail/mvc_kernel_impl.hpp"
+
+namespace treecage::detail {
+namespace {
+
+struct Portable {
+    static constexpr int width = 4;
+    using V = float __attribute__((vector_size(16)));
+    using M = std::int32_t __attribute__((vector_size(16)));
+    static V fma(V a, V b, V c) { return a * b + c; }  // no FMA here: two roundings
+    static std::uint32_t lane_bits(M mask) {
+#if defined(__SSE2__)
+        return static_cast<std::uint32_t>(_mm_movemask_ps(reinterpret_cast<__m128>(mask)));
+#else
+        std::uint32_t bits = 0;
+        for (int l = 0; l < width; ++l)
+            if (mask[l]) bits |= 1u << l;
+        return bits;
+#endif
+    }
+    static V sqrt(V v) {
+#if defined(__SSE2__)
+        return _mm_sqrt_ps(v);
+#else
+        for (int l = 0; l < width; ++l)
+            v[l] = std::sqrt(v[l]);
+        return v;
+#endif
+    }
+};
+
+std::uint32_t block(const MvcKernelCage& cage, const float* points, float* rows,
+                    std::uint32_t valid, float* scratch, std::uint64_t& triangles_in_double) {
+    return MvcKernel<Portable>::block(cage, points, rows, valid, scratch, triangles_in_double);
+}
+
+}  // namespace
+
+MvcKernelChoice mvc_kernel_portable() {
+#if defined(__SSE2__)
+    return {block, Portable::width, "sse2"};
+#else
+    return {block, Portable::width, "portable"};
+#endif
+}
+
+}  // namespace treecage::detail

@@ -1,1 +1,0 @@
-// Removed once deform has sources.
