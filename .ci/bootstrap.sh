@@ -23,7 +23,7 @@ jobs=${JOBS:-$(nproc)}
 packages=(
     cmake g++ make pkg-config
     libglm-dev libglfw3-dev libembree-dev libtinygltf-dev nlohmann-json3-dev
-    libcli11-dev libstb-dev libgtest-dev libgmock-dev
+    libcli11-dev libstb-dev libeigen3-dev libgtest-dev libgmock-dev
 )
 
 missing=()

@@ -4,4 +4,4 @@ file(GLOB deform_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp
 treecage_module(NAME deform
     SOURCES ${deform_sources}
     PUBLIC_DEPS treecage::model
-    PRIVATE_DEPS OpenMP::OpenMP_CXX)
+    PRIVATE_DEPS OpenMP::OpenMP_CXX Eigen3::Eigen)

@@ -5,4 +5,4 @@ treecage_module(NAME engine
     SOURCES ${engine_sources}
     PUBLIC_DEPS treecage::model treecage::deform
     PRIVATE_DEPS TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX
-                 PkgConfig::stb)
+                 PkgConfig::stb Eigen3::Eigen)

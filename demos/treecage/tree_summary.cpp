@@ -8,7 +8,8 @@ namespace treecage::cli {
 
 void print_tree_summary(std::ostream& out, const TreeModel& model) {
     std::map<int, std::size_t> branches_per_order;
-    for (const Branch& branch : model.branches) ++branches_per_order[branch.order];
+    for (const Branch& branch : model.branches)
+        ++branches_per_order[branch.order];
     const std::size_t leaf_vertices = static_cast<std::size_t>(
         std::count(model.mesh.materials.begin(), model.mesh.materials.end(), Material::leaf));
     const Bounds bounds = mesh_bounds(model.mesh);

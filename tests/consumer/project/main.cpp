@@ -1,5 +1,5 @@
 // An outside project that found treecage with find_package and links treecage::deform alone:
-// the mean value coordinates of a box's centre are 1/8 each, and they reproduce the point.
+// the mean value coordinates of a point in a box sum to one and reproduce the point.
 
 #include <cmath>
 #include <cstdint>
@@ -19,14 +19,22 @@ int main() {
         std::printf("%s\n", valid.error().message.c_str());
         return 1;
     }
-    const std::vector<float> point = {0.5f, 0.5f, 0.5f};
+    const std::vector<float> point = {0.3f, 0.6f, 0.45f};
     std::vector<float> weights(8);
     treecage::mean_value_coordinates(point, box, triangles, weights);
-    for (float w : weights)
-        if (std::abs(w - 0.125f) > 1e-5f) {
-            std::printf("unexpected weight %g\n", static_cast<double>(w));
-            return 1;
-        }
+    double sum = 0.0, reproduced[3] = {0.0, 0.0, 0.0};
+    for (std::size_t k = 0; k < 8; ++k) {
+        sum += weights[k];
+        for (std::size_t axis = 0; axis < 3; ++axis)
+            reproduced[axis] += weights[k] * box[3 * k + axis];
+    }
+    bool good = std::abs(sum - 1.0) < 1e-5;
+    for (std::size_t axis = 0; axis < 3; ++axis)
+        good = good && std::abs(reproduced[axis] - point[axis]) < 1e-5;
+    if (!good) {
+        std::printf("weights do not reproduce the point (sum %g)\n", sum);
+        return 1;
+    }
     std::printf("treecage::deform works from an outside project\n");
     return 0;
 }

@@ -1,0 +1,43 @@
+#pragma once
+// The per-frame deformer: cage controls in, mesh positions and normals out. A job in the ozz
+// sense: a plain struct of spans that owns nothing, checked by Validate(), executed by Run(),
+// never allocating. Bandwidth-bound by design: it streams the binding's packed weights once.
+
+#include <span>
+
+#include "treecage/deform/binding.hpp"
+#include "treecage/model/result.hpp"
+
+namespace treecage {
+
+/// Deforms a bound mesh for one frame.
+///
+/// positions[v] = rest(v) + Σ_k W_vk · controls[k] (see binding.hpp for the controls).
+/// normals[v] = the rest normal carried by the vertex's local surface frame: the frame is built
+/// from its incident triangles (area-weighted normal, edge to its first neighbour made
+/// orthogonal), at rest and deformed, and the rest normal keeps its coordinates in it. Exact at
+/// rest and for rigid motions; keeps authored normals (hard edges, two-sided leaves, UV-seam
+/// copies, analytic tube normals) as they sit relative to the surface. See
+/// docs/cages-and-binding.md for its accuracy against the cofactor of the Jacobian.
+///
+/// Threads own contiguous vertex ranges (OpenMP, static); the result is bit-identical for any
+/// thread count. Positions are complete before normals start (they read neighbours).
+struct DeformJob {
+    const Binding* binding = nullptr;  ///< the precomputed weights; not owned
+    /// Per-frame input, binding->control_count() × 3 floats: each cage vertex's displacement
+    /// from its carried rest position, in the rig's flat cage-vertex layout. All zero = rest.
+    std::span<const float> controls;
+    std::span<float> positions;  ///< output, #V×3, allocated by the caller
+    std::span<float> normals;    ///< output, #V×3, or empty to skip normals
+    /// OpenMP threads; 0 = all available (one for a mesh under 32768 vertices, where waking a
+    /// team costs more than it saves). Any count gives the same bits.
+    int threads = 0;
+
+    /// Checks the job: a binding, spans of the right sizes that do not overlap, finite controls.
+    /// The message says which field is wrong and, for a NaN, which cage vertex.
+    Status Validate() const;
+    /// Validate(), then deform. Allocates nothing.
+    Status Run() const;
+};
+
+}  // namespace treecage

@@ -1,0 +1,164 @@
+#pragma once
+// Private to treecage::deform: the local surface frames of a block of vertices, from their fans
+// of neighbours. The binding computes the rest frames with it and the deformer the deformed
+// ones; one function for both makes the deformed frame at rest bit-identical to the rest frame.
+//
+// Layout (per block of frame_lanes consecutive vertices), general: `slots` rows of frame_lanes
+// fan entries, row j holding entry j of every lane's fan list. An entry is a neighbour's vertex
+// index; with fan_start_bit set it opens a new fan. A lane with fewer entries is padded with its
+// own index plus fan_start_bit, which adds nothing, so every lane runs the same instructions.
+// Uniform (most blocks of a tube mesh: a stretch of a ring): every lane's neighbour in a row is
+// at the same offset from the lane's own vertex, so a row is one entry (see uniform_entry) and
+// its neighbours are consecutive vertices, loaded without a gather.
+//
+// The arithmetic is written on 8-float vectors (GCC/Clang vector extensions): one AVX register
+// in the AVX2 build of surface_frames, two SSE registers in the portable one. Element-wise IEEE
+// operations, no FMA, so every path gives every lane the same bits as scalar code would.
+
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <cstring>
+
+namespace treecage::detail {
+
+inline constexpr std::uint32_t fan_start_bit = 0x80000000u;
+inline constexpr int frame_lanes = 8;
+/// In a block's slot count: the block is uniform.
+inline constexpr std::uint32_t uniform_block_bit = 0x80000000u;
+
+/// A uniform row's entry from its first lane's general entry: twice the offset from the lane's
+/// vertex to its neighbour (two's complement), plus 1 for a fan start.
+inline std::uint32_t uniform_entry(std::uint32_t lane0_entry, std::size_t lane0_vertex) {
+    const std::int64_t offset =
+        std::int64_t(lane0_entry & ~fan_start_bit) - std::int64_t(lane0_vertex);
+    return std::uint32_t(offset * 2) | (lane0_entry & fan_start_bit ? 1u : 0u);
+}
+
+using Lanes8 = float __attribute__((vector_size(32)));
+using Mask8 = std::int32_t __attribute__((vector_size(32)));
+
+/// Frames of one block: tangent, bitangent, normal per lane, and whether the lane has one.
+struct FrameBlock {
+    float tx[frame_lanes], ty[frame_lanes], tz[frame_lanes];
+    float bx[frame_lanes], by[frame_lanes], bz[frame_lanes];
+    float nx[frame_lanes], ny[frame_lanes], nz[frame_lanes];
+    std::int32_t valid[frame_lanes];  ///< −1 (all ones) or 0
+};
+
+/// The neighbours of one row: positions, and 1 for a neighbour / 0 for a fan start.
+struct Row {
+    Lanes8 x, y, z, open;
+};
+
+/// General row, portable: scalar loads. The open flag without a branch (it would mispredict).
+inline void gather_row(const float* positions, const std::uint32_t* entries, Row& row) {
+    for (int l = 0; l < frame_lanes; ++l) {
+        const std::uint32_t entry = entries[l];
+        const float* q = positions + 3 * std::size_t(entry & ~fan_start_bit);
+        row.x[l] = q[0];
+        row.y[l] = q[1];
+        row.z[l] = q[2];
+        std::uint32_t one_or_zero = ((entry >> 31) - 1u) & 0x3f800000u;
+        std::memcpy(&row.open[l], &one_or_zero, sizeof(float));
+    }
+}
+
+/// Uniform row: lane l's neighbour is vertex first_vertex + l + offset.
+inline void gather_uniform_row(const float* positions, std::uint32_t entry,
+                               std::size_t first_vertex, Row& row) {
+    const std::ptrdiff_t offset = std::int32_t(entry) >> 1;
+    const float* q = positions + 3 * (std::ptrdiff_t(first_vertex) + offset);
+    float x[frame_lanes], y[frame_lanes], z[frame_lanes];
+    for (int l = 0; l < frame_lanes; ++l) {
+        x[l] = q[3 * l];
+        y[l] = q[3 * l + 1];
+        z[l] = q[3 * l + 2];
+    }
+    std::memcpy(&row.x, x, sizeof x);
+    std::memcpy(&row.y, y, sizeof y);
+    std::memcpy(&row.z, z, sizeof z);
+    row.open = Lanes8{} + (entry & 1u ? 0.0f : 1.0f);
+}
+
+/// The positions of lanes first_vertex + l, clamped to last_vertex (portable loads).
+inline void own_positions(const float* positions, std::size_t first_vertex, std::size_t last_vertex,
+                          Row& own) {
+    for (int l = 0; l < frame_lanes; ++l) {
+        const std::size_t v = first_vertex + std::size_t(l) < last_vertex
+                                  ? first_vertex + std::size_t(l)
+                                  : last_vertex;
+        own.x[l] = positions[3 * v];
+        own.y[l] = positions[3 * v + 1];
+        own.z[l] = positions[3 * v + 2];
+    }
+}
+
+/// For each lane l (vertex first_vertex + l, clamped to last_vertex): n along
+/// Σ (p_i − p_v) × (p_{i+1} − p_v) over consecutive neighbours of each fan (the area-weighted
+/// normal), t along the edge to the first neighbour made orthogonal to n, b = n × t. A lane is
+/// invalid when its fans have no area or that edge is parallel to n. positions: #V×3.
+/// own(row) fills the lanes' own positions (see own_positions); gather(j, row) fills slot j's
+/// neighbours; inverse_sqrt(x, out) sets out = 1/√x per lane,
+/// correctly rounded (std::sqrt does not vectorise while it may set errno; we keep
+/// -fmath-errno). Vectors go by reference: passing 32-byte vectors by value would change the
+/// ABI between the AVX and the portable code.
+template <class Own, class Gather, class InverseSqrt>
+inline void block_frames(std::uint32_t slots, FrameBlock& f, Own own, Gather gather,
+                         InverseSqrt inverse_sqrt) {
+    Row p;
+    own(p);
+    const Lanes8 px = p.x, py = p.y, pz = p.z;
+    Lanes8 nx{}, ny{}, nz{}, ux{}, uy{}, uz{}, ex{}, ey{}, ez{};
+    for (std::uint32_t j = 0; j < slots; ++j) {
+        Row q;
+        gather(j, q);
+        const Lanes8 vx = q.x - px, vy = q.y - py, vz = q.z - pz;
+        nx += q.open * (uy * vz - uz * vy);
+        ny += q.open * (uz * vx - ux * vz);
+        nz += q.open * (ux * vy - uy * vx);
+        ux = vx;
+        uy = vy;
+        uz = vz;
+        if (j == 0) {
+            ex = vx;
+            ey = vy;
+            ez = vz;
+        }
+    }
+    // One square root and one division per axis. An invalid lane computes garbage (inf, NaN)
+    // that the caller does not use.
+    const Lanes8 n_squared = nx * nx + ny * ny + nz * nz;
+    Lanes8 n_scale;
+    inverse_sqrt(n_squared, n_scale);
+    const Lanes8 mx = nx * n_scale, my = ny * n_scale, mz = nz * n_scale;
+    const Lanes8 along = ex * mx + ey * my + ez * mz;
+    const Lanes8 tx = ex - along * mx, ty = ey - along * my, tz = ez - along * mz;
+    const Lanes8 t_squared = tx * tx + ty * ty + tz * tz;
+    const Lanes8 e_squared = ex * ex + ey * ey + ez * ez;
+    const Mask8 valid = (n_squared > 0.0f) & (t_squared > 1e-12f * e_squared);
+    Lanes8 t_scale;
+    inverse_sqrt(t_squared, t_scale);
+    const Lanes8 sx = tx * t_scale, sy = ty * t_scale, sz = tz * t_scale;
+    const Lanes8 bx = my * sz - mz * sy, by = mz * sx - mx * sz, bz = mx * sy - my * sx;
+    std::memcpy(f.tx, &sx, sizeof sx);
+    std::memcpy(f.ty, &sy, sizeof sy);
+    std::memcpy(f.tz, &sz, sizeof sz);
+    std::memcpy(f.bx, &bx, sizeof bx);
+    std::memcpy(f.by, &by, sizeof by);
+    std::memcpy(f.bz, &bz, sizeof bz);
+    std::memcpy(f.nx, &mx, sizeof mx);
+    std::memcpy(f.ny, &my, sizeof my);
+    std::memcpy(f.nz, &mz, sizeof mz);
+    std::memcpy(f.valid, &valid, sizeof valid);
+}
+
+/// The frames of the frame_lanes vertices of one block (defined in deform_job.cpp). slots: the
+/// row count, with uniform_block_bit for a uniform block. AVX2 (with its hardware gather for
+/// general rows) when the processor has it, checked once; else SSE. The same operations per
+/// lane on every path, hence the same bits. positions: #V×3, vertex_count ≥ 1 and
+/// 3·vertex_count < 2³¹.
+void surface_frames(const float* positions, const std::uint32_t* entries, std::uint32_t slots,
+                    std::size_t first_vertex, std::size_t vertex_count, FrameBlock& frames);
+
+}  // namespace treecage::detail
