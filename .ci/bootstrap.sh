@@ -51,9 +51,8 @@ treecage="$build/demos/treecage"
 if [ "$mode" = main ]; then
     mkdir -p "$out"
     echo "== main job: the default tree"
-    "$treecage" generate --out "$out/default-tree.glb"
-    "$treecage" info "$out/default-tree.glb"
-    echo "== wrote $out/default-tree.glb"
+    "$treecage" generate --out "$out/default-tree.glb" --picture "$out/default-tree.png"
+    echo "== wrote $out/default-tree.glb and the preview $out/default-tree.png"
 else
     echo "== running every test"
     ctest --test-dir "$build" --output-on-failure -j"$jobs" --timeout 900
