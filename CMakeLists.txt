@@ -27,6 +27,7 @@ pkg_check_modules(stb REQUIRED IMPORTED_TARGET stb)  # stb_image_write, for PNG 
 
 add_subdirectory(engine/model)
 add_subdirectory(deform)
+add_subdirectory(sim)
 add_subdirectory(engine)
 add_subdirectory(demos)
 

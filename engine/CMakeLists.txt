@@ -3,6 +3,6 @@
 file(GLOB engine_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
 treecage_module(NAME engine
     SOURCES ${engine_sources}
-    PUBLIC_DEPS treecage::model treecage::deform
+    PUBLIC_DEPS treecage::model treecage::deform treecage::sim
     PRIVATE_DEPS TinyGLTF::TinyGLTF nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX
                  PkgConfig::stb Eigen3::Eigen)

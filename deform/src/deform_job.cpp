@@ -19,6 +19,39 @@ namespace treecage {
 namespace detail {
 namespace {
 
+// out[3l..3l+2] = (x[l], y[l], z[l]) for the 8 lanes, with streaming stores. out must be
+// 16-byte aligned.
+void stream_interleaved(const float* x, const float* y, const float* z, float* out) {
+#if defined(__SSE2__)
+    for (int h = 0; h < frame_lanes; h += 4) {
+        const __m128 vx = _mm_loadu_ps(x + h), vy = _mm_loadu_ps(y + h), vz = _mm_loadu_ps(z + h);
+        const __m128 lo = _mm_unpacklo_ps(vx, vy);                                    // x0 y0 x1 y1
+        const __m128 hi = _mm_unpackhi_ps(vx, vy);                                    // x2 y2 x3 y3
+        const __m128 zx = _mm_shuffle_ps(vz, lo, _MM_SHUFFLE(2, 2, 0, 0));            // z0 z0 x1 x1
+        const __m128 yz = _mm_shuffle_ps(lo, vz, _MM_SHUFFLE(1, 1, 3, 3));            // y1 y1 z1 z1
+        const __m128 zx3 = _mm_shuffle_ps(vz, hi, _MM_SHUFFLE(2, 2, 2, 2));           // z2 z2 x3 x3
+        const __m128 yz3 = _mm_shuffle_ps(hi, vz, _MM_SHUFFLE(3, 3, 3, 3));           // y3 y3 z3 z3
+        _mm_stream_ps(out + 3 * h, _mm_shuffle_ps(lo, zx, _MM_SHUFFLE(2, 0, 1, 0)));  // x0 y0 z0 x1
+        _mm_stream_ps(out + 3 * h + 4,
+                      _mm_shuffle_ps(yz, hi, _MM_SHUFFLE(1, 0, 2, 0)));  // y1 z1 x2 y2
+        _mm_stream_ps(out + 3 * h + 8,
+                      _mm_shuffle_ps(zx3, yz3, _MM_SHUFFLE(2, 0, 2, 0)));  // z2 x3 y3 z3
+    }
+#else
+    for (int l = 0; l < frame_lanes; ++l) {
+        out[3 * l + 0] = x[l];
+        out[3 * l + 1] = y[l];
+        out[3 * l + 2] = z[l];
+    }
+#endif
+}
+
+void store_fence() {
+#if defined(__SSE2__)
+    _mm_sfence();
+#endif
+}
+
 // 1/√x lane by lane, correctly rounded: SSE four at a time, or scalar.
 inline void portable_inverse_sqrt(const Lanes8& x, Lanes8& result) {
     float in[frame_lanes], out[frame_lanes];
@@ -57,17 +90,30 @@ void portable_frames(const float* positions, const std::uint32_t* entries, std::
 }
 
 #if TREECAGE_X86
-// AVX2: the general rows' neighbours fetched by the hardware gather, everything else the same
-// source compiled for AVX (no FMA: -ffp-contract=off holds here too).
+// AVX2: the same source compiled for AVX (no FMA: -ffp-contract=off holds here too), with the
+// neighbours of a row loaded by hand.
 __attribute__((target("avx2"))) inline void avx2_gather_row(const float* positions,
                                                             const std::uint32_t* entries,
                                                             Row& row) {
+    // Each lane's point as x y z 0 by a masked load (it never reads past the array, which the
+    // hardware gather would not either, but three gathers cost far more on common x86 cores),
+    // then an 8×4 transpose.
+    const __m128i xyz = _mm_setr_epi32(-1, -1, -1, 0);
+    __m128 p[frame_lanes];
+    for (int l = 0; l < frame_lanes; ++l)
+        p[l] = _mm_maskload_ps(positions + 3 * std::size_t(entries[l] & ~fan_start_bit), xyz);
+    const __m256 t0 = _mm256_insertf128_ps(_mm256_castps128_ps256(p[0]), p[4], 1);
+    const __m256 t1 = _mm256_insertf128_ps(_mm256_castps128_ps256(p[1]), p[5], 1);
+    const __m256 t2 = _mm256_insertf128_ps(_mm256_castps128_ps256(p[2]), p[6], 1);
+    const __m256 t3 = _mm256_insertf128_ps(_mm256_castps128_ps256(p[3]), p[7], 1);
+    const __m256 u0 = _mm256_unpacklo_ps(t0, t1);  // x0 x1 y0 y1 | x4 x5 y4 y5
+    const __m256 u1 = _mm256_unpackhi_ps(t0, t1);  // z0 z1 0 0   | z4 z5 0 0
+    const __m256 u2 = _mm256_unpacklo_ps(t2, t3);  // x2 x3 y2 y3 | x6 x7 y6 y7
+    const __m256 u3 = _mm256_unpackhi_ps(t2, t3);  // z2 z3 0 0   | z6 z7 0 0
+    const __m256 x = _mm256_shuffle_ps(u0, u2, 0x44);
+    const __m256 y = _mm256_shuffle_ps(u0, u2, 0xee);
+    const __m256 z = _mm256_shuffle_ps(u1, u3, 0x44);
     const __m256i entry = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(entries));
-    const __m256i index = _mm256_and_si256(entry, _mm256_set1_epi32(0x7fffffff));
-    const __m256i offset = _mm256_add_epi32(index, _mm256_add_epi32(index, index));
-    const __m256 x = _mm256_i32gather_ps(positions, offset, 4);
-    const __m256 y = _mm256_i32gather_ps(positions + 1, offset, 4);
-    const __m256 z = _mm256_i32gather_ps(positions + 2, offset, 4);
     const __m256i open =
         _mm256_and_si256(_mm256_sub_epi32(_mm256_srli_epi32(entry, 31), _mm256_set1_epi32(1)),
                          _mm256_set1_epi32(0x3f800000));
@@ -289,6 +335,9 @@ Status DeformJob::Run() const {
             const std::uint32_t* const block_slots = b.normal_block_slots_.data();
             const std::uint32_t* const fans = b.fan_entries_.data();
             const float* const coordinates = b.normal_coordinates_.data();
+            // The normals are never read back here: write them past the caches (no read for
+            // ownership, 12 B per vertex less traffic) when the output is 16-byte aligned.
+            const bool stream = reinterpret_cast<std::uintptr_t>(out_normals) % 16 == 0;
             for (std::size_t block = first_block; block < end_block; ++block) {
                 detail::FrameBlock frame;
                 detail::surface_frames(out_positions, fans + block_offsets[block],
@@ -316,12 +365,18 @@ Status DeformJob::Run() const {
                 const std::size_t lane_end =
                     std::min<std::size_t>(lanes, vertex_count - block * lanes);
                 float* out = out_normals + 3 * block * lanes;
-                for (std::size_t l = 0; l < lane_end; ++l) {
-                    out[3 * l + 0] = x[l];
-                    out[3 * l + 1] = y[l];
-                    out[3 * l + 2] = z[l];
+                if (stream && lane_end == lanes) {
+                    detail::stream_interleaved(x, y, z, out);
+                } else {
+                    for (std::size_t l = 0; l < lane_end; ++l) {
+                        out[3 * l + 0] = x[l];
+                        out[3 * l + 1] = y[l];
+                        out[3 * l + 2] = z[l];
+                    }
                 }
             }
+            // Streaming stores are weakly ordered: finish them before the team disbands.
+            if (stream) detail::store_fence();
         }
     }
     return ok_status();

@@ -174,15 +174,10 @@ bool cover_triangle(std::array<FixedVertex, 3> v, std::uint32_t triangle, bool c
         std::swap(v[1], v[2]);
     else if (cull_back_faces)
         return false;
-    // Sample i's centre is at i·256 + 128: the first and last centres inside [lo, hi].
-    auto first_sample = [](std::int64_t lo) {
-        const std::int64_t shifted = lo - half_sample;
-        return shifted >= 0 ? (shifted + 255) / 256 : -((-shifted) / 256);
-    };
-    auto last_sample = [](std::int64_t hi) {
-        const std::int64_t shifted = hi - half_sample;
-        return shifted >= 0 ? shifted / 256 : -((-shifted + 255) / 256);
-    };
+    // Sample i's centre is at i·256 + 128: the first and last centres inside [lo, hi]
+    // (an arithmetic shift rounds toward −∞).
+    auto first_sample = [](std::int64_t lo) { return (lo - half_sample + 255) >> 8; };
+    auto last_sample = [](std::int64_t hi) { return (hi - half_sample) >> 8; };
     const std::int64_t min_x =
         std::max<std::int64_t>(first_sample(std::min({v[0].x, v[1].x, v[2].x})), 0);
     const std::int64_t max_x =
@@ -447,6 +442,11 @@ struct ShadowMap {
         const float u = glm::dot(d, right) / texel + half - 0.5f;
         const float v = half - glm::dot(d, up) / texel - 0.5f;
         const float key = -glm::dot(d, forward) + 0.5f * texel;
+        // Off the map (or not finite): nothing there to cast a shadow.
+        const float reach = static_cast<float>(radius + 2);
+        if (!(u > -reach && v > -reach && u < static_cast<float>(size) + reach &&
+              v < static_cast<float>(size) + reach))
+            return 1.0f;
         const int base_x = static_cast<int>(std::floor(u)) - radius;
         const int base_y = static_cast<int>(std::floor(v)) - radius;
         const float fx = u - std::floor(u);
@@ -590,8 +590,7 @@ glm::vec3 shade_surface(const Scene& scene, std::uint32_t triangle, glm::vec3 ey
     // A weak light from the camera keeps back-lit views readable and rounds the branches off
     // toward their silhouettes.
     const float facing = std::max(-glm::dot(normal, ray) / glm::length(ray), 0.0f);
-    return albedo * (scene.light.sun * (direct * visibility) + ambient +
-                     scene.light.fill * facing);
+    return albedo * (scene.light.sun * (direct * visibility) + ambient + scene.light.fill * facing);
 }
 
 glm::vec3 shade_ground(const Scene& scene, glm::vec3 position) {
@@ -1110,8 +1109,9 @@ public:
     }
     // `dither` in [0,1) breaks up banding in the sky's gradient.
     std::uint8_t encode(float linear, float dither) const {
-        const float index =
-            std::clamp(linear, 0.0f, 1.0f) * static_cast<float>(table_.size() - 1) + 0.5f;
+        // NaN (from absurd coordinates) shows as black rather than indexing anywhere.
+        const float clamped = linear > 0.0f ? std::min(linear, 1.0f) : 0.0f;
+        const float index = clamped * static_cast<float>(table_.size() - 1) + 0.5f;
         const float value = table_[static_cast<std::size_t>(index)] + dither;
         return static_cast<std::uint8_t>(std::clamp(value, 0.0f, 255.0f));
     }

@@ -5,6 +5,8 @@
 
 #include <omp.h>
 
+#include <time.h>
+
 #include <cmath>
 #include <cstdio>
 #include <vector>
@@ -40,6 +42,14 @@ TreeModel generate(const char* preset, std::size_t target) {
     }
 }
 
+// CPU time of the whole process (all threads): on a machine shared with other work it is what the
+// work costs, whatever the waiting.
+double process_cpu_seconds() {
+    timespec t;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+    return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
+}
+
 // The cages a vertex is bound to: its branch's cage and that cage's ancestors.
 std::vector<std::int32_t> chain_of(const CageRig& rig, std::int32_t cage) {
     std::vector<std::int32_t> chain;
@@ -52,10 +62,13 @@ void run_case(const TreeModel& model, int depth, int segments, int repeats) {
     CageRigOptions rig_options;
     rig_options.depth = depth;
     rig_options.segments = segments;
+    std::vector<double> cpu_times;
     const double seconds = bench::median_seconds(repeats, [&] {
+        const double start = process_cpu_seconds();
         const CageRig rig = or_exit(build_cage_rig(model, rig_options));
         const Binding binding = or_exit(build_binding(model.mesh, rig, {}));
         if (binding.vertex_count() != model.mesh.vertex_count()) std::exit(1);
+        cpu_times.push_back(process_cpu_seconds() - start);
     });
     const CageRig rig = or_exit(build_cage_rig(model, rig_options));
 
@@ -84,6 +97,7 @@ void run_case(const TreeModel& model, int depth, int segments, int repeats) {
     const std::string name = "D=" + std::to_string(depth) + " S=" + std::to_string(segments);
     bench::report(name + ": cages", double(rig.cages.size()), "");
     bench::report(name + ": bind end to end (median)", seconds, "s");
+    bench::report(name + ": bind CPU time, all threads (median)", bench::median(cpu_times), "s");
     bench::report(name + ": MVC point·faces", point_faces, "");
     bench::report(name + ": MVC alone (median)", mvc_seconds, "s");
     bench::report(name + ": MVC share of the binding", mvc_seconds / seconds, "");

@@ -5,6 +5,9 @@
 
 #include <omp.h>
 
+#include <time.h>
+
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <string>
@@ -42,6 +45,28 @@ TreeModel generate(const char* preset, std::size_t target) {
     }
 }
 
+double thread_cpu_seconds() {
+    timespec t;
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+    return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
+}
+
+// A single-threaded STREAM triad timed by the thread's CPU time, median of `repeats`: the
+// bandwidth to compare a single-threaded frame's CPU time with when other work shares the cores.
+double cpu_time_triad(std::size_t bytes_per_array, int repeats) {
+    const std::size_t n = bytes_per_array / sizeof(float);
+    std::vector<float> a(n, 0.0f), b(n, 1.0f), c(n, 2.0f);
+    std::vector<double> times;
+    for (int r = 0; r <= repeats; ++r) {
+        const double start = thread_cpu_seconds();
+        for (std::size_t i = 0; i < n; ++i)
+            a[i] = b[i] + 0.5f * c[i];
+        if (r > 0) times.push_back(thread_cpu_seconds() - start);  // the first one warms up
+    }
+    if (a[n / 2] != 2.0f) std::exit(1);  // keeps the loop
+    return 3.0 * double(n * sizeof(float)) / bench::median(times);
+}
+
 // Controls of frame f: the trunk cage swaying, every other cage wobbling a little.
 void animate(const Binding& binding, float height, int frame, std::vector<float>& controls) {
     const float time = 0.04f * float(frame);
@@ -59,7 +84,7 @@ void animate(const Binding& binding, float height, int frame, std::vector<float>
 }
 
 void run_case(const TreeModel& model, const char* label, int depth, int segments, int threads,
-              int repeats, double triad) {
+              int repeats, double triad, double cpu_triad = 0.0) {
     CageRigOptions rig_options;
     rig_options.depth = depth;
     rig_options.segments = segments;
@@ -84,9 +109,15 @@ void run_case(const TreeModel& model, const char* label, int depth, int segments
         job.positions = positions;
         if (with_normals) job.normals = normals;
         job.threads = threads;
+        // Wall time, and the CPU time of the frames: on a machine shared with other work a
+        // single-threaded frame's CPU time is what it would take alone (it excludes the time the
+        // thread waits for a core), so the 1-thread case reports both.
+        std::vector<double> cpu_times;
         const double seconds = bench::median_seconds(repeats, [&] {
             animate(*binding, height, frame++, controls);
+            const double start = thread_cpu_seconds();
             if (!job.Run()) std::exit(1);
+            cpu_times.push_back(thread_cpu_seconds() - start);
         });
         const double bytes = double(binding->frame_traffic_bytes(with_normals));
         const double bound = bytes / triad;
@@ -97,6 +128,12 @@ void run_case(const TreeModel& model, const char* label, int depth, int segments
         bench::report(name + ": bytes per vertex", bytes / double(binding->vertex_count()), "B");
         bench::report(name + ": bandwidth bound", bound * 1e3, "ms");
         bench::report(name + ": frame / bound", seconds / bound, "x");
+        if (cpu_triad > 0.0) {
+            const double cpu = bench::median(cpu_times);
+            bench::report(name + ": frame CPU time (median)", cpu * 1e3, "ms");
+            bench::report(name + ": frame CPU time / CPU-time bound", cpu / (bytes / cpu_triad),
+                          "x");
+        }
     }
 }
 
@@ -114,12 +151,13 @@ int main(int argc, char** argv) {
     const int threads = omp_get_max_threads();
     const double triad_before = bench::triad_bandwidth(triad_bytes, threads, smoke ? 3 : 21);
     bench::report("triad bandwidth (before)", triad_before / 1e9, "GB/s");
-    const double triad = triad_before;
-    run_case(model, "apple", 2, 1, threads, repeats, triad);
-    if (!smoke) {
-        run_case(model, "apple", 3, 2, threads, repeats, triad);
-        run_case(model, "apple", 2, 1, 1, repeats, bench::triad_bandwidth(triad_bytes, 1, 21));
-    }
+    run_case(model, "apple", 2, 1, threads, repeats, triad_before);
+    const double triad_one = bench::triad_bandwidth(triad_bytes, 1, smoke ? 3 : 21);
+    bench::report("triad bandwidth, 1 thread", triad_one / 1e9, "GB/s");
+    const double triad_cpu = cpu_time_triad(triad_bytes, smoke ? 3 : 21);
+    bench::report("triad bandwidth, 1 thread, by CPU time", triad_cpu / 1e9, "GB/s");
+    run_case(model, "apple", 2, 1, 1, repeats, triad_one, triad_cpu);
+    if (!smoke) run_case(model, "apple", 3, 2, threads, repeats, triad_before);
     const double triad_after = bench::triad_bandwidth(triad_bytes, threads, smoke ? 3 : 21);
     bench::report("triad bandwidth (after)", triad_after / 1e9, "GB/s");
     std::printf("ratios use the triad measured before; machine shared with other builds: noisy\n");

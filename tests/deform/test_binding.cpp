@@ -482,6 +482,14 @@ TEST(Binding, BadInputsAreErrors) {
     EXPECT_NE(message(model.mesh, *rig, std::numeric_limits<float>::quiet_NaN()).find("w = "),
               std::string::npos);
 
+    for (float seam_width : {-1.0f, 11.0f, std::numeric_limits<float>::infinity()}) {
+        BindOptions options;
+        options.seam_width = seam_width;
+        Result<Binding> binding = build_binding(model.mesh, *rig, options);
+        ASSERT_FALSE(binding);
+        EXPECT_NE(binding.error().message.find("seam width"), std::string::npos);
+    }
+
     Mesh nan_mesh = model.mesh;
     nan_mesh.positions[7].z = std::numeric_limits<float>::quiet_NaN();
     EXPECT_NE(message(nan_mesh, *rig, 0.2f).find("vertex 7"), std::string::npos);

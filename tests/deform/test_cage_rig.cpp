@@ -255,6 +255,7 @@ TEST(CageRig, CagesNestByBranchOrderAndShareOneFlatLayout) {
             next += cage.vertex_count;
             if (c == 0) {
                 EXPECT_EQ(cage.parent, Cage::no_parent);
+                EXPECT_TRUE(cage.junction.empty());  // the trunk grows out of nothing
                 continue;
             }
             ASSERT_GE(cage.parent, 0);
@@ -262,6 +263,20 @@ TEST(CageRig, CagesNestByBranchOrderAndShareOneFlatLayout) {
             // Carried by the cage of its parent branch.
             EXPECT_EQ(rig->cages[cage.parent].branch, std::uint32_t(branch.parent));
             EXPECT_EQ(rig->cages[cage.parent].level, cage.level - 1);
+            // Its junction: points of the parent's skeleton, around where the branch grows out.
+            ASSERT_FALSE(cage.junction.empty());
+            const std::vector<SkeletonPoint>& parent_skeleton =
+                model.branches[branch.parent].skeleton;
+            const SkeletonPoint at = skeleton_point_at(parent_skeleton, branch.attach_parameter);
+            float nearest = std::numeric_limits<float>::max();
+            for (const SkeletonPoint& q : cage.junction) {
+                EXPECT_TRUE(std::any_of(parent_skeleton.begin(), parent_skeleton.end(),
+                                        [&](const SkeletonPoint& s) {
+                                            return s.position == q.position && s.radius == q.radius;
+                                        }));
+                nearest = std::min(nearest, glm::distance(q.position, at.position));
+            }
+            EXPECT_LE(nearest, skeleton_length(parent_skeleton));
         }
         EXPECT_EQ(rig->vertex_count(), next);
         // Each branch is bound to the cage of its deepest caged ancestor-or-self.
@@ -291,6 +306,7 @@ TEST(CageRig, BranchRigBindsTheSelectedSubtreeAlone) {
         ASSERT_EQ(rig->cages.size(), std::size_t(depth));
         EXPECT_EQ(rig->cages[0].branch, limb);
         EXPECT_EQ(rig->cages[0].level, 0);
+        EXPECT_FALSE(rig->cages[0].junction.empty());  // it grows out of the (unbound) trunk
         EXPECT_EQ(rig->branch_cage[0], CageRig::no_cage);
         EXPECT_EQ(rig->branch_cage[2], CageRig::no_cage);
         EXPECT_EQ(rig->branch_cage[1], 0);

@@ -77,7 +77,7 @@ struct RenderOptions {
     glm::vec3 sky_horizon_colour{0.84f, 0.89f, 0.94f};  ///< at the horizon, and far ground
 
     bool ground_plane = true;
-    std::optional<float> ground_height;  ///< y of the ground; unset = the mesh's lowest point
+    std::optional<float> ground_height;  ///< y of the ground; unset = the lowest drawn vertex
     glm::vec3 ground_colour{0.50f, 0.55f, 0.44f};
 
     glm::vec3 light_direction{-0.5f, 0.85f, 0.6f};  ///< toward the sun; need not be unit length
@@ -102,7 +102,8 @@ struct RenderOptions {
 /// Material::bark are one-sided (counter-clockwise front faces), leaves two-sided. Triangles
 /// with a non-finite corner are skipped; an empty mesh gives sky and ground. Errors: an image
 /// size outside 1–16384, supersampling outside 1–4, a degenerate camera, indices out of range
-/// or not a multiple of 3, materials of the wrong size, a bad shadow map size or line index.
+/// or not a multiple of 3, materials of the wrong size, a bad shadow map size, line set or
+/// marker setting (docs/rendering.md lists them). Safe to call from several threads at once.
 Result<Image> render_tree(const Mesh& mesh, const RenderOptions& options, const Camera& camera);
 
 /// Writes `image` as a PNG at `path`, atomically: the file appears whole or not at all.

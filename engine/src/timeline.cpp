@@ -1,0 +1,355 @@
+#include "treecage/engine/timeline.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include "treecage/deform/deform_job.hpp"
+
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+
+namespace treecage {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point start) {
+    return std::chrono::duration<double>(Clock::now() - start).count();
+}
+
+template <class... Parts>
+Error error(const Parts&... parts) {
+    std::ostringstream out;
+    (out << ... << parts);
+    return Error{out.str()};
+}
+
+constexpr double max_duration_seconds = 86400.0;  // 24 h
+constexpr double max_fps = 1000.0;
+constexpr std::uint64_t max_frames = 100'000'000;
+
+Status check_fps(const char* where, double fps) {
+    if (!std::isfinite(fps) || fps <= 0.0 || fps > max_fps)
+        return error(where, ".fps = ", fps, " is out of range (0, 1000] frames/s");
+    return ok_status();
+}
+
+Status check_seconds(const char* where, const char* field, double seconds, double lo, double hi,
+                     bool open_low) {
+    if (!std::isfinite(seconds) || (open_low ? seconds <= lo : seconds < lo) || seconds > hi)
+        return error(where, ".", field, " = ", seconds, " s is out of range ", open_low ? "(" : "[",
+                     lo, ", ", hi, "] s");
+    return ok_status();
+}
+
+std::string human_bytes(std::uint64_t bytes) {
+    std::ostringstream out;
+    out.precision(3);
+    if (bytes == std::numeric_limits<std::uint64_t>::max()) return "more than 16 EiB";
+    const double b = static_cast<double>(bytes);
+    if (b >= 1024.0 * 1024.0 * 1024.0)
+        out << b / (1024.0 * 1024.0 * 1024.0) << " GiB";
+    else
+        out << b / (1024.0 * 1024.0) << " MiB";
+    return out.str();
+}
+
+Status check_clip_size(const char* where, std::uint64_t frames, std::uint64_t vertices,
+                       std::uint64_t controls, bool normals, std::uint64_t max_bytes) {
+    if (frames > max_frames)
+        return error(where, ": ", frames, " frames is more than the ", max_frames,
+                     " a clip may hold (lower fps or the duration)");
+    const std::uint64_t bytes = baked_clip_bytes(frames, vertices, controls, normals);
+    if (bytes > max_bytes)
+        return error(where, ": ", frames, " frames of ", vertices, " vertices need ",
+                     human_bytes(bytes), ", more than ", where,
+                     ".max_clip_bytes = ", human_bytes(max_bytes),
+                     " (lower the fps, the duration or the detail)");
+    return ok_status();
+}
+
+int highest_order(const TreeModel& model) {
+    int order = 1;
+    for (const Branch& branch : model.branches)
+        order = std::max(order, branch.order);
+    return order;
+}
+
+// Asks the kernel to back a large reserved buffer with huge pages: a clip is hundreds of
+// megabytes written once, and faulting it in 4 KiB pages costs more than baking it (measured:
+// 1.5 s of page faults for a 10 s clip of the default tree on a virtual machine). Only a hint;
+// it changes nothing but speed.
+void prefer_huge_pages(std::vector<float>& buffer) {
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    constexpr std::uintptr_t huge = std::uintptr_t{2} << 20;
+    const auto begin = reinterpret_cast<std::uintptr_t>(buffer.data());
+    const std::uintptr_t end = begin + buffer.capacity() * sizeof(float);
+    const std::uintptr_t first = (begin + huge - 1) / huge * huge, last = end / huge * huge;
+    if (last > first) ::madvise(reinterpret_cast<void*>(first), last - first, MADV_HUGEPAGE);
+#else
+    (void)buffer;
+#endif
+}
+
+// Records frames of a timeline into a clip; shared by both bakes.
+Result<BakedClip> record(Timeline& timeline, ClipKind kind, double fps, double start,
+                         std::uint64_t frames, const BakeProgressCallback& progress,
+                         Clock::time_point started) {
+    BakedClip clip;
+    clip.kind = kind;
+    clip.fps = fps;
+    clip.start_time = start;
+    clip.frame_count = frames;
+    clip.vertex_count = timeline.positions().size() / 3;
+    clip.control_count = timeline.controls().size() / 3;
+    const std::size_t mesh = 3 * clip.vertex_count, cage = 3 * clip.control_count;
+    // Reserved, then appended frame by frame: each byte is written once (a resize would first
+    // zero the whole clip, hundreds of megabytes).
+    clip.positions.reserve(frames * mesh);
+    if (!timeline.normals().empty()) clip.normals.reserve(frames * mesh);
+    clip.controls.reserve(frames * cage);
+    clip.cage_positions.reserve(frames * cage);
+    prefer_huge_pages(clip.positions);
+    prefer_huge_pages(clip.normals);
+    clip.timings.setup_seconds = timeline.setup_seconds();
+    clip.timings.sim_seconds = timeline.last_frame_timings().sim_seconds;  // the warm-up
+    for (std::uint64_t f = 0; f < frames; ++f) {
+        const double time = start + static_cast<double>(f) / fps;
+        if (Status s = timeline.advance_to(time); !s) return s.error();
+        const FrameTimings& t = timeline.last_frame_timings();
+        clip.timings.sim_seconds += t.sim_seconds;
+        clip.timings.deform_seconds += t.deform_seconds;
+        clip.timings.growth_seconds += t.growth_seconds;
+        clip.positions.insert(clip.positions.end(), timeline.positions().begin(),
+                              timeline.positions().end());
+        clip.normals.insert(clip.normals.end(), timeline.normals().begin(),
+                            timeline.normals().end());
+        clip.controls.insert(clip.controls.end(), timeline.controls().begin(),
+                             timeline.controls().end());
+        clip.cage_positions.insert(clip.cage_positions.end(), timeline.cage_positions().begin(),
+                                   timeline.cage_positions().end());
+        if (progress) progress({f + 1, frames, seconds_since(started)});
+    }
+    clip.timings.total_seconds = seconds_since(started);
+    return clip;
+}
+
+}  // namespace
+
+Timeline::Timeline(Timeline&&) noexcept = default;
+Timeline& Timeline::operator=(Timeline&&) noexcept = default;
+Timeline::~Timeline() = default;
+
+Result<Timeline> Timeline::create(const TreeModel& model, const TimelineSettings& settings) {
+    const Clock::time_point started = Clock::now();
+    if (Status s = settings.wind.validate("wind"); !s) return s.error();
+    if (Status s = settings.springs.validate("springs"); !s) return s.error();
+    if (settings.kind != ClipKind::wind && settings.kind != ClipKind::growth)
+        return error("timeline: unknown kind ", static_cast<std::uint32_t>(settings.kind));
+    if (settings.kind == ClipKind::growth)
+        if (Status s = settings.growth.validate("growth"); !s) return s.error();
+    if (!std::isfinite(settings.global_weight) || settings.global_weight < 0.0f ||
+        settings.global_weight > 1.0f)
+        return error("global_weight = ", settings.global_weight, " is out of range [0, 1]");
+    if (settings.threads < 0)
+        return error("threads = ", settings.threads, " must be 0 (all) or positive");
+
+    Timeline timeline;
+    timeline.settings_ = settings;
+    CageRigOptions rig_options = settings.rig;
+    if (settings.kind == ClipKind::growth) rig_options.depth = std::min(highest_order(model), 16);
+    Result<CageRig> rig = build_cage_rig(model, rig_options);
+    if (!rig) return rig.error();
+    timeline.rig_ = std::move(*rig);
+    timeline.settings_.rig = rig_options;
+    BindOptions bind;
+    bind.global_weight = settings.global_weight;
+    bind.threads = settings.threads;
+    Result<Binding> binding = build_binding(model.mesh, timeline.rig_, bind);
+    if (!binding) return binding.error();
+    timeline.binding_ = std::make_unique<Binding>(std::move(*binding));
+    Result<SpringModel> springs =
+        SpringModel::build(model, timeline.rig_, *timeline.binding_, settings.springs);
+    if (!springs) return springs.error();
+    timeline.spring_model_ = std::make_unique<SpringModel>(std::move(*springs));
+    // Small rigs step faster on one thread than through the threads' barriers.
+    const int sim_threads = timeline.spring_model_->cage_count() < 2048 ? 1 : settings.threads;
+    timeline.simulation_ = std::make_unique<SpringSimulation>(*timeline.spring_model_, sim_threads);
+    Result<WindField> wind = WindField::create(settings.wind, settings.seed);
+    if (!wind) return wind.error();
+    timeline.wind_ = std::make_unique<WindField>(std::move(*wind));
+    if (settings.kind == ClipKind::growth) {
+        Result<GrowthSchedule> growth =
+            GrowthSchedule::build(model, timeline.rig_, settings.growth);
+        if (!growth) return growth.error();
+        timeline.growth_ = std::make_unique<GrowthSchedule>(std::move(*growth));
+        const std::size_t branches = model.branches.size(), cages = timeline.rig_.cages.size();
+        timeline.length_fractions_.assign(branches, 0.0f);
+        timeline.radius_fractions_.assign(branches, 0.0f);
+        timeline.drag_scale_.assign(cages, 0.0f);
+        timeline.gravity_factor_.assign(cages, 0.0f);
+        timeline.growth_transforms_.assign(cages * growth_transform_floats, 0.0f);
+        timeline.growth_normal_transforms_.assign(cages * growth_normal_floats, 0.0f);
+    }
+    const std::size_t vertices = model.mesh.vertex_count();
+    const std::size_t controls = timeline.binding_->control_count();
+    timeline.positions_.assign(3 * vertices, 0.0f);
+    if (settings.normals) timeline.normals_.assign(3 * vertices, 0.0f);
+    timeline.controls_.assign(3 * controls, 0.0f);
+    timeline.cage_positions_.assign(3 * controls, 0.0f);
+    timeline.growth_loads(0.0);
+    if (Status s = timeline.compute_frame(); !s) return s.error();
+    timeline.setup_seconds_ = seconds_since(started);
+    return timeline;
+}
+
+double Timeline::time() const {
+    return simulation_->time();
+}
+
+void Timeline::growth_loads(double time) {
+    if (!growth_) return;
+    growth_->evaluate(time, length_fractions_, radius_fractions_, {});
+    growth_->cage_loads(length_fractions_, radius_fractions_, drag_scale_, gravity_factor_);
+}
+
+Status Timeline::simulate_to(double time) {
+    const Clock::time_point started = Clock::now();
+    growth_loads(time);
+    SpringLoads loads;
+    if (growth_) loads = {drag_scale_, gravity_factor_};
+    Result<std::size_t> steps = simulation_->advance_to(time, *wind_, loads);
+    last_timings_ = {};
+    last_timings_.sim_seconds = seconds_since(started);
+    if (!steps) return steps.error();
+    return ok_status();
+}
+
+Status Timeline::advance_to(double time) {
+    if (Status s = simulate_to(time); !s) return s;
+    return compute_frame();
+}
+
+Status Timeline::compute_frame() {
+    Clock::time_point started = Clock::now();
+    simulation_->write_controls(controls_);
+    cage_positions_from_controls(*binding_, controls_, cage_positions_);
+    DeformJob job;
+    job.binding = binding_.get();
+    job.controls = controls_;
+    job.positions = positions_;
+    job.normals = normals_;
+    job.threads = settings_.threads;
+    if (Status s = job.Run(); !s) return s;
+    last_timings_.deform_seconds = seconds_since(started);
+    if (!growth_) return ok_status();
+
+    started = Clock::now();
+    growth_->cage_transforms(length_fractions_, radius_fractions_, cage_positions_,
+                             growth_transforms_, growth_normal_transforms_);
+    GrowthJob grow;
+    grow.positions_in = positions_;
+    grow.normals_in = normals_;
+    grow.vertex_cages = growth_->vertex_cages();
+    grow.cage_transforms = growth_transforms_;
+    grow.cage_normal_transforms = growth_normal_transforms_;
+    grow.positions_out = positions_;
+    grow.normals_out = normals_;
+    grow.threads = settings_.threads;
+    if (Status s = grow.Run(); !s) return s;
+    last_timings_.growth_seconds = seconds_since(started);
+    return ok_status();
+}
+
+Result<BakedClip> bake_wind_clip(const TreeModel& model, const WindClipSettings& settings,
+                                 const BakeProgressCallback& progress) {
+    const Clock::time_point started = Clock::now();
+    const char* where = "wind clip";
+    if (Status s = check_seconds(where, "duration_seconds", settings.duration_seconds, 0.0,
+                                 max_duration_seconds, true);
+        !s)
+        return s.error();
+    if (Status s = check_fps(where, settings.fps); !s) return s.error();
+    if (Status s =
+            check_seconds(where, "warmup_seconds", settings.warmup_seconds, 0.0, 3600.0, false);
+        !s)
+        return s.error();
+    const auto frames = static_cast<std::uint64_t>(
+        std::max(1.0, std::round(settings.duration_seconds * settings.fps)));
+    // The mesh alone already bounds the size: fail before building anything.
+    if (Status s = check_clip_size(where, frames, model.mesh.vertex_count(), 0, settings.normals,
+                                   settings.max_clip_bytes);
+        !s)
+        return s.error();
+
+    TimelineSettings timeline_settings;
+    timeline_settings.kind = ClipKind::wind;
+    timeline_settings.wind = settings.wind;
+    timeline_settings.springs = settings.springs;
+    timeline_settings.rig = settings.rig;
+    timeline_settings.global_weight = settings.global_weight;
+    timeline_settings.seed = settings.seed;
+    timeline_settings.threads = settings.threads;
+    timeline_settings.normals = settings.normals;
+    Result<Timeline> timeline = Timeline::create(model, timeline_settings);
+    if (!timeline) return timeline.error();
+    if (Status s = check_clip_size(where, frames, model.mesh.vertex_count(),
+                                   timeline->binding().control_count(), settings.normals,
+                                   settings.max_clip_bytes);
+        !s)
+        return s.error();
+    if (Status s = timeline->simulate_to(settings.warmup_seconds); !s) return s.error();
+    return record(*timeline, ClipKind::wind, settings.fps, settings.warmup_seconds, frames,
+                  progress, started);
+}
+
+Result<BakedClip> bake_growth_clip(const TreeModel& model, const GrowthClipSettings& settings,
+                                   const BakeProgressCallback& progress) {
+    const Clock::time_point started = Clock::now();
+    const char* where = "growth clip";
+    if (Status s = settings.growth.validate("growth"); !s) return s.error();
+    if (Status s =
+            check_seconds(where, "settle_seconds", settings.settle_seconds, 0.0, 3600.0, false);
+        !s)
+        return s.error();
+    if (Status s = check_fps(where, settings.fps); !s) return s.error();
+    const double duration =
+        static_cast<double>(settings.growth.growth_seconds) + settings.settle_seconds;
+    if (Status s = check_seconds(where, "growth.growth_seconds + settle_seconds", duration, 0.0,
+                                 max_duration_seconds, true);
+        !s)
+        return s.error();
+    // Frames at 0, 1/fps, … up to the first at or after the end, so the last is full grown.
+    const auto frames = static_cast<std::uint64_t>(std::ceil(duration * settings.fps - 1e-9)) + 1;
+    if (Status s = check_clip_size(where, frames, model.mesh.vertex_count(), 0, settings.normals,
+                                   settings.max_clip_bytes);
+        !s)
+        return s.error();
+    if (settings.segments < 1 || settings.segments > 64)
+        return error(where, ".segments = ", settings.segments, " is out of range [1, 64]");
+
+    TimelineSettings timeline_settings;
+    timeline_settings.kind = ClipKind::growth;
+    timeline_settings.wind = settings.wind;
+    timeline_settings.springs = settings.springs;
+    timeline_settings.growth = settings.growth;
+    timeline_settings.rig.segments = settings.segments;
+    timeline_settings.global_weight = settings.global_weight;
+    timeline_settings.seed = settings.seed;
+    timeline_settings.threads = settings.threads;
+    timeline_settings.normals = settings.normals;
+    Result<Timeline> timeline = Timeline::create(model, timeline_settings);
+    if (!timeline) return timeline.error();
+    if (Status s = check_clip_size(where, frames, model.mesh.vertex_count(),
+                                   timeline->binding().control_count(), settings.normals,
+                                   settings.max_clip_bytes);
+        !s)
+        return s.error();
+    return record(*timeline, ClipKind::growth, settings.fps, 0.0, frames, progress, started);
+}
+
+}  // namespace treecage
