@@ -117,8 +117,12 @@ int run_deform(const CLI::App& command, const DeformArguments& arguments) {
         RenderOptions options;
         options.width = 960;
         options.height = 960;
+        // Frame the trees and their cages, before and after, so no cage runs off the picture.
         std::vector<glm::vec3> both(model.mesh.positions);
         both.insert(both.end(), deformed.mesh.positions.begin(), deformed.mesh.positions.end());
+        for (const std::vector<float>* cage : {&rig->rest_vertices, &cage_positions})
+            for (std::size_t i = 0; i + 2 < cage->size(); i += 3)
+                both.emplace_back((*cage)[i], (*cage)[i + 1], (*cage)[i + 2]);
         const Camera camera = frame_points(both, 20.0f, 10.0f, 1.0f);
         const Image before = render_view(model.mesh, *rig, rig->rest_vertices, camera, options);
         const Image after = render_view(deformed.mesh, *rig, cage_positions, camera, options);

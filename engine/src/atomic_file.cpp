@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <atomic>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -12,7 +13,7 @@ namespace treecage {
 
 AtomicFile::AtomicFile(std::string target) : target_(std::move(target)) {
     // Unique per process and per object: two writers in one process never share a temp name.
-    static int counter = 0;
+    static std::atomic<int> counter{0};
     temp_ = target_ + ".tmp-" + std::to_string(::getpid()) + "-" + std::to_string(counter++);
 }
 

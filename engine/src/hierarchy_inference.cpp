@@ -933,7 +933,7 @@ Result<InferredTree> infer_hierarchy(const ImportedMesh& mesh, const std::string
         const float r0 = skeleton.front().radius, r1 = skeleton.back().radius;
         bool base_is_back = false;
         if (r1 > 1.5f * r0 || r0 > 1.5f * r1)
-            base_is_back = r1 < r0;  // a clear taper: branches are thickest at their base
+            base_is_back = r1 > r0;  // a clear taper: branches are thickest at their base
         else if (touching[0] != touching[1])
             base_is_back = touching[1];
         else if (touching[0] && touching[1]) {

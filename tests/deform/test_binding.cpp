@@ -127,20 +127,29 @@ TEST(Binding, RestPoseIsReproduced) {
 }
 
 TEST(Binding, GeneratedPresetRestPoseIsReproduced) {
-    const TreeModel model = apple(0.5f);
-    const float height = tree_height(model);
-    for (int depth : {2, 3})
-        for (float w : {0.2f, 0.3f}) {
-            Bound bound = bind_tree(model, depth, 1, w, 2.0f);
-            const std::vector<glm::vec3> collapsed =
-                deform(bound.binding,
-                       controls_for(bound.binding, [](glm::vec3) { return glm::vec3(0.0f); }));
-            float worst = 0.0f;
-            for (const glm::vec3& p : collapsed)
-                worst = std::max(worst, glm::length(p));
-            EXPECT_LE(worst, 1e-5f * height) << "depth " << depth << ", w " << w << ", "
-                                             << model.mesh.vertex_count() << " vertices";
-        }
+    for (const char* preset : {"apple", "birch"}) {
+        Result<TreeParameters> parameters = preset_parameters(preset);
+        ASSERT_TRUE(parameters);
+        GenerateOptions generate;
+        generate.detail = 0.5f;
+        Result<TreeModel> tree = generate_tree(*parameters, generate);
+        ASSERT_TRUE(tree) << tree.error().message;
+        const TreeModel& model = *tree;
+        const float height = tree_height(model);
+        for (int depth : {2, 3})
+            for (float w : {0.2f, 0.3f}) {
+                Bound bound = bind_tree(model, depth, 1, w, 2.0f);
+                const std::vector<glm::vec3> collapsed =
+                    deform(bound.binding,
+                           controls_for(bound.binding, [](glm::vec3) { return glm::vec3(0.0f); }));
+                float worst = 0.0f;
+                for (const glm::vec3& p : collapsed)
+                    worst = std::max(worst, glm::length(p));
+                EXPECT_LE(worst, 1e-5f * height)
+                    << preset << ", depth " << depth << ", w " << w << ", "
+                    << model.mesh.vertex_count() << " vertices";
+            }
+    }
 }
 
 TEST(Binding, AffineMapsOfAllCagesMoveTheMeshByTheMap) {
