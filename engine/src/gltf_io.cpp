@@ -52,41 +52,18 @@ std::string branch_name(const TreeModel& model, std::size_t b) {
     return model.branches[b].name.empty() ? "branch_" + std::to_string(b) : model.branches[b].name;
 }
 
+// A little-endian 32-bit field of a GLB header.
+std::uint32_t read_u32(const unsigned char* p) {
+    return static_cast<std::uint32_t>(p[0]) | static_cast<std::uint32_t>(p[1]) << 8 |
+           static_cast<std::uint32_t>(p[2]) << 16 | static_cast<std::uint32_t>(p[3]) << 24;
+}
+
 // Colours shared with the OBJ export's .mtl (linear pbrMetallicRoughness base colours).
 constexpr std::array<double, 4> bark_colour = {0.36, 0.25, 0.17, 1.0};
 constexpr std::array<double, 4> leaf_colour = {0.22, 0.5, 0.16, 1.0};
 
 // =============================================================================================
 // Writing.
-
-tinygltf::Value to_value(const json& j) {
-    switch (j.type()) {
-        case json::value_t::boolean:
-            return tinygltf::Value(j.get<bool>());
-        case json::value_t::number_integer:
-        case json::value_t::number_unsigned:
-            return tinygltf::Value(j.get<int>());
-        case json::value_t::number_float:
-            return tinygltf::Value(j.get<double>());
-        case json::value_t::string:
-            return tinygltf::Value(j.get<std::string>());
-        case json::value_t::array: {
-            tinygltf::Value::Array array;
-            array.reserve(j.size());
-            for (const json& item : j)
-                array.push_back(to_value(item));
-            return tinygltf::Value(std::move(array));
-        }
-        case json::value_t::object: {
-            tinygltf::Value::Object object;
-            for (const auto& [key, item] : j.items())
-                object.emplace(key, to_value(item));
-            return tinygltf::Value(std::move(object));
-        }
-        default:
-            return tinygltf::Value();
-    }
-}
 
 // Appends `bytes` to the buffer as a new buffer view (4-byte aligned); returns its index.
 int add_view(tinygltf::Model& gltf, const void* bytes, std::size_t size, int target) {
@@ -143,7 +120,15 @@ json runs_of(const Sequence& sequence, Value value_of) {
     return runs;
 }
 
-tinygltf::Model build_gltf(const TreeModel& model, const GltfSaveOptions& options) {
+// The glTF of `model`, and the asset-level extras to add to its JSON after tinygltf wrote it
+// (tinygltf's Value copies nested objects at every level while writing: far too slow for the
+// hierarchy of a big tree).
+struct BuiltGltf {
+    tinygltf::Model gltf;
+    json extras;  // null: none
+};
+
+BuiltGltf build_gltf(const TreeModel& model, const GltfSaveOptions& options) {
     const Mesh& mesh = model.mesh;
     const std::size_t vertex_count = mesh.vertex_count();
     tinygltf::Model gltf;
@@ -203,6 +188,7 @@ tinygltf::Model build_gltf(const TreeModel& model, const GltfSaveOptions& option
     tinygltf::Mesh gltf_mesh;
     gltf_mesh.name = "tree";
     std::array<int, 2> primitive_of_material = {-1, -1};
+    json extras;
     for (Material material : {Material::bark, Material::leaf}) {
         std::vector<std::uint32_t> indices;
         for (std::size_t t = 0; t + 2 < mesh.indices.size(); t += 3)
@@ -306,11 +292,36 @@ tinygltf::Model build_gltf(const TreeModel& model, const GltfSaveOptions& option
                      [&](Material m) { return primitive_of_material[static_cast<int>(m)]; })},
             {"vertex_material_runs",
              runs_of(mesh.materials, [](Material m) { return static_cast<int>(m); })}};
-        gltf.extras = to_value(json{{"treecage", std::move(treecage)}});
+        extras = json{{"treecage", std::move(treecage)}};
     }
     while (gltf.buffers[0].data.size() % 4 != 0)
         gltf.buffers[0].data.push_back(0);
-    return gltf;
+    return {std::move(gltf), std::move(extras)};
+}
+
+// Rebuilds a GLB with `document` as its JSON chunk and `glb`'s BIN chunk unchanged.
+std::string replace_glb_json(const std::string& glb, const json& document) {
+    auto u32 = [&](std::size_t at) {
+        return read_u32(reinterpret_cast<const unsigned char*>(glb.data() + at));
+    };
+    const std::size_t json_length = u32(12);
+    const std::string bin_chunk = glb.substr(20 + json_length);  // header + data, or empty
+    std::string text = document.dump();
+    while (text.size() % 4 != 0)
+        text += ' ';  // the spec pads the JSON chunk with spaces
+    std::string out;
+    auto put = [&](std::uint32_t v) {
+        for (int k = 0; k < 4; ++k)
+            out += static_cast<char>((v >> (8 * k)) & 0xffu);
+    };
+    out += "glTF";
+    put(2);
+    put(static_cast<std::uint32_t>(12 + 8 + text.size() + bin_chunk.size()));
+    put(static_cast<std::uint32_t>(text.size()));
+    put(0x4E4F534Au);  // JSON
+    out += text;
+    out += bin_chunk;
+    return out;
 }
 
 Status write_temporary(const AtomicFile& file, const void* data, std::size_t size) {
@@ -335,11 +346,6 @@ Result<std::vector<unsigned char>> read_bytes(const std::string& path) {
                                      std::istreambuf_iterator<char>());
     if (in.bad()) return Error{path + ": read failed"};
     return bytes;
-}
-
-std::uint32_t read_u32(const unsigned char* p) {
-    return static_cast<std::uint32_t>(p[0]) | static_cast<std::uint32_t>(p[1]) << 8 |
-           static_cast<std::uint32_t>(p[2]) << 16 | static_cast<std::uint32_t>(p[3]) << 24;
 }
 
 // The GLB container, checked before tinygltf sees it: a truncated or garbled file says so.
@@ -725,13 +731,21 @@ Status save_tree_glb(const TreeModel& model, const std::string& path,
     if (options.skin && model.branches.size() > 65535)
         return Error{text(path, ": a skin holds at most 65535 joints; the tree has ",
                           model.branches.size(), " branches")};
-    tinygltf::Model gltf = build_gltf(model, options);
+    BuiltGltf built = build_gltf(model, options);
+    const tinygltf::Model& gltf = built.gltf;
     tinygltf::TinyGLTF writer;
     std::ostringstream stream;
     if (extension == ".glb") {
         if (!writer.WriteGltfSceneToStream(&gltf, stream, false, true))
             return Error{path + ": tinygltf could not serialise the model"};
-        const std::string bytes = stream.str();
+        std::string bytes = stream.str();
+        if (!built.extras.is_null()) {
+            const auto json_length =
+                read_u32(reinterpret_cast<const unsigned char*>(bytes.data() + 12));
+            json document = json::parse(bytes.substr(20, json_length));
+            document["extras"] = std::move(built.extras);
+            bytes = replace_glb_json(bytes, document);
+        }
         AtomicFile file(path);
         if (Status s = write_temporary(file, bytes.data(), bytes.size()); !s) return s;
         return file.commit();
@@ -743,6 +757,7 @@ Status save_tree_glb(const TreeModel& model, const std::string& path,
     std::filesystem::path bin_path = target;
     bin_path.replace_extension(".bin");
     document["buffers"][0]["uri"] = bin_path.filename().string();
+    if (!built.extras.is_null()) document["extras"] = std::move(built.extras);
     const std::string json_text = document.dump(1) + "\n";
     AtomicFile bin_file(bin_path.string());
     AtomicFile gltf_file(path);

@@ -8,6 +8,9 @@
 
 #include "treecage/deform/deform_job.hpp"
 
+#if defined(__linux__) || defined(__APPLE__)
+#include <unistd.h>
+#endif
 #if defined(__linux__)
 #include <sys/mman.h>
 #endif
@@ -58,6 +61,16 @@ std::string human_bytes(std::uint64_t bytes) {
     return out.str();
 }
 
+// Physical memory, or 0 where the system does not say.
+std::uint64_t physical_memory_bytes() {
+#if defined(__linux__) || defined(__APPLE__)
+    const long pages = ::sysconf(_SC_PHYS_PAGES), page = ::sysconf(_SC_PAGESIZE);
+    if (pages > 0 && page > 0)
+        return static_cast<std::uint64_t>(pages) * static_cast<std::uint64_t>(page);
+#endif
+    return 0;
+}
+
 Status check_clip_size(const char* where, std::uint64_t frames, std::uint64_t vertices,
                        std::uint64_t controls, bool normals, std::uint64_t max_bytes) {
     if (frames > max_frames)
@@ -69,6 +82,11 @@ Status check_clip_size(const char* where, std::uint64_t frames, std::uint64_t ve
                      human_bytes(bytes), ", more than ", where,
                      ".max_clip_bytes = ", human_bytes(max_bytes),
                      " (lower the fps, the duration or the detail)");
+    const std::uint64_t physical = physical_memory_bytes();
+    if (physical > 0 && bytes > physical / 2)
+        return error(where, ": ", frames, " frames of ", vertices, " vertices need ",
+                     human_bytes(bytes), ", more than half of this machine's ",
+                     human_bytes(physical), " of physical memory");
     return ok_status();
 }
 

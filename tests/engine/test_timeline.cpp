@@ -305,5 +305,37 @@ TEST(Timeline, GrowingBranchesSagAndSettle) {
         EXPECT_LT(std::abs(c), 1e-5f * tree_height(model));
 }
 
+TEST(Timeline, WindPlaysOverGrowth) {
+    const TreeModel model = test::small_tree();
+    GrowthClipSettings s;
+    s.growth.growth_seconds = 4.0f;
+    s.settle_seconds = 2.0;
+    s.fps = 15.0;
+    s.wind = WindSettings::strong();
+    s.threads = 1;
+    const Result<BakedClip> clip = bake_growth_clip(model, s);
+    ASSERT_TRUE(clip.ok()) << clip.error().message;
+    EXPECT_TRUE(validate_baked_clip(*clip, "growth in wind").ok());
+    // Once grown, the tree keeps moving in the wind: the last frames differ from the rest pose
+    // and from each other.
+    const std::span<const float> last = clip->frame_positions(clip->frame_count - 1);
+    const std::span<const float> before = clip->frame_positions(clip->frame_count - 2);
+    double from_rest = 0.0, between = 0.0;
+    for (std::size_t v = 0; v < clip->vertex_count; ++v)
+        for (int i = 0; i < 3; ++i) {
+            from_rest =
+                std::max(from_rest, double(std::abs(last[3 * v + i] - model.mesh.positions[v][i])));
+            between = std::max(between, double(std::abs(last[3 * v + i] - before[3 * v + i])));
+        }
+    EXPECT_GT(from_rest, 1e-4);
+    EXPECT_GT(between, 1e-6);
+    // And the first frame is still the stub: the wind does not blow unborn branches out.
+    const std::span<const float> first = clip->frame_positions(0);
+    float top = -1e30f;
+    for (std::size_t v = 0; v < clip->vertex_count; ++v)
+        top = std::max(top, first[3 * v + 1]);
+    EXPECT_LT(top, 0.1f * tree_height(model));
+}
+
 }  // namespace
 }  // namespace treecage

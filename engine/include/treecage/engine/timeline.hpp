@@ -61,6 +61,7 @@ public:
     Status advance_to(double time);
     /// Steps the simulation only (no frame output), e.g. a warm-up. Allocates nothing.
     Status simulate_to(double time);
+    /// The time the last advance_to() / simulate_to() reached [s] (0 after create()).
     double time() const;
 
     std::span<const float> positions() const { return positions_; }            ///< #V×3
@@ -120,7 +121,8 @@ struct WindClipSettings {
     std::uint64_t seed = 1;
     int threads = 0;
     bool normals = true;
-    /// The largest clip (in bytes of arrays) a bake may allocate; larger requests are an error.
+    /// The largest clip (in bytes of arrays) a bake may allocate; larger requests are an error,
+    /// and so is a clip larger than half the machine's physical memory.
     std::uint64_t max_clip_bytes = std::uint64_t{4} << 30;
 };
 
