@@ -17,20 +17,30 @@ int report_error(const CLI::App& command, const std::string& message) {
     return exit_failure;
 }
 
+namespace {
+
+// Parses `text` as a finite number; an empty message means it is one.
+std::string parse_finite(const std::string& text, double& value) {
+    try {
+        std::size_t used = 0;
+        value = std::stod(text, &used);
+        if (used != text.size()) return "'" + text + "' is not a number";
+    } catch (const std::exception&) {
+        return "'" + text + "' is not a number";
+    }
+    if (!std::isfinite(value)) return "'" + text + "' is not a finite number";
+    return {};
+}
+
+}  // namespace
+
 CLI::Validator finite_in(double min, double max) {
     std::ostringstream description;
     description << "in [" << min << ", " << max << "]";
     return CLI::Validator(
         [min, max](std::string& text) -> std::string {
             double value = 0.0;
-            try {
-                std::size_t used = 0;
-                value = std::stod(text, &used);
-                if (used != text.size()) return "'" + text + "' is not a number";
-            } catch (const std::exception&) {
-                return "'" + text + "' is not a number";
-            }
-            if (!std::isfinite(value)) return "'" + text + "' is not a finite number";
+            if (std::string wrong = parse_finite(text, value); !wrong.empty()) return wrong;
             if (value < min || value > max) {
                 std::ostringstream out;
                 out << text << " is outside [" << min << ", " << max << "]";
@@ -41,8 +51,26 @@ CLI::Validator finite_in(double min, double max) {
         description.str());
 }
 
-void TreeArguments::add_generator_options(CLI::App& command) {
-    command.add_option("--seed", seed, "Random seed of the procedural tree")->capture_default_str();
+CLI::Validator positive_up_to(double max) {
+    std::ostringstream description;
+    description << "in (0, " << max << "]";
+    return CLI::Validator(
+        [max](std::string& text) -> std::string {
+            double value = 0.0;
+            if (std::string wrong = parse_finite(text, value); !wrong.empty()) return wrong;
+            if (value <= 0.0) return text + " is not positive";
+            if (value > max) {
+                std::ostringstream out;
+                out << text << " is more than " << max;
+                return out.str();
+            }
+            return {};
+        },
+        description.str());
+}
+
+void TreeArguments::add_generator_options(CLI::App& command, const std::string& seed_option) {
+    command.add_option(seed_option, seed, "Random seed of the procedural tree")->capture_default_str();
     command
         .add_option("--detail", detail,
                     "Mesh detail: 1 = real-time; apple 8.5 / birch 5.5 = over a million vertices")

@@ -28,6 +28,8 @@ struct Command {
 void add_generate_command(CLI::App& app, std::vector<Command>& commands);
 void add_info_command(CLI::App& app, std::vector<Command>& commands);
 void add_deform_command(CLI::App& app, std::vector<Command>& commands);
+void add_wind_command(CLI::App& app, std::vector<Command>& commands);
+void add_grow_command(CLI::App& app, std::vector<Command>& commands);
 
 /// Prints "treecage <command>: error: <message>" on stderr and returns
 /// exit_failure.
@@ -36,6 +38,9 @@ int report_error(const CLI::App& command, const std::string& message);
 /// Rejects NaN and infinity (CLI11's Range lets NaN through) and values outside
 /// [min, max].
 CLI::Validator finite_in(double min, double max);
+
+/// Rejects NaN, infinity, zero, negative values and values above `max`: (0, max].
+CLI::Validator positive_up_to(double max);
 
 /// A tree named on the command line, and where it came from, for summaries:
 /// "preset apple (seed 1, detail 1)" or the file's path.
@@ -54,8 +59,9 @@ struct TreeArguments {
     bool leaves = true;
     std::string skeleton;  ///< optional sidecar skeleton file for imports
 
-    /// Adds --seed, --detail, --no-leaves, --skeleton to a subcommand.
-    void add_generator_options(CLI::App& command);
+    /// Adds --seed, --detail, --no-leaves, --skeleton to a subcommand. Commands whose --seed
+    /// is another random seed's (the wind's) name the tree's seed otherwise, e.g. --tree-seed.
+    void add_generator_options(CLI::App& command, const std::string& seed_option = "--seed");
 };
 
 /// Generates the preset or loads the file named by `arguments.source`.

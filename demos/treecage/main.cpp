@@ -13,6 +13,8 @@ int main(int argc, char** argv) {
     add_generate_command(app, commands);
     add_info_command(app, commands);
     add_deform_command(app, commands);
+    add_wind_command(app, commands);
+    add_grow_command(app, commands);
 
     try {
         app.parse(argc, argv);
