@@ -174,6 +174,91 @@ std::size_t build_fans(std::span<const std::array<std::uint32_t, 2>> pairs, std:
     return written;
 }
 
+// The four-neighbour stencils of a block of `lanes` vertices, when all of them are regular: a
+// single closed fan of an even number k ≥ 4 of neighbours f₀ … f_{k−1} (an inner vertex of a
+// tube or any closed surface; not a boundary, a hard edge, a leaf's rim). Its chords through
+// the vertex are f_i − f_{i+k/2}; the stencil takes the two most nearly orthogonal (a sine of
+// at least ½), ordered so that their cross product points along the fan normal. A block that
+// was uniform gets the same chords in every lane (the best for its worst lane), so it stays
+// uniform. Writes rows a, b, c, d (lanes entries each, no fan_start_bit) to `out`; false if a
+// vertex is not regular or no chord pair is good enough. frame: the block's fan frames.
+bool stencil_chords(const float* positions, const std::uint32_t* fans, const std::size_t* offsets,
+                    const std::uint32_t* counts, std::size_t first_vertex,
+                    const detail::FrameBlock& frame, std::uint32_t* out) {
+    constexpr std::uint32_t index_bits = ~detail::fan_start_bit;
+    constexpr std::size_t most_neighbours = 16;
+    const std::uint32_t* fan[lanes];
+    std::size_t k[lanes];
+    for (std::size_t l = 0; l < lanes; ++l) {
+        const std::size_t v = first_vertex + l;
+        const std::uint32_t* f = fans + offsets[v];
+        const std::size_t count = counts[v];
+        if (count < 5 || count % 2 == 0 || count - 1 > most_neighbours || !frame.valid[l])
+            return false;
+        if (!(f[0] & detail::fan_start_bit) || f[count - 1] != (f[0] & index_bits)) return false;
+        for (std::size_t j = 1; j < count; ++j)
+            if (f[j] & detail::fan_start_bit) return false;
+        fan[l] = f;
+        k[l] = count - 1;
+    }
+    auto point = [&](std::uint32_t v) {
+        const float* p = positions + 3 * std::size_t(v & index_bits);
+        return glm::dvec3(p[0], p[1], p[2]);
+    };
+    auto chord = [&](std::size_t l, std::size_t i) {
+        return point(fan[l][i]) - point(fan[l][i + k[l] / 2]);
+    };
+    auto sine = [&](std::size_t l, std::size_t i, std::size_t j) {
+        const glm::dvec3 a = chord(l, i), b = chord(l, j);
+        const double scale = glm::length(a) * glm::length(b);
+        return scale > 0.0 ? glm::length(glm::cross(a, b)) / scale : 0.0;
+    };
+    auto write = [&](std::size_t l, std::size_t i, std::size_t j) {
+        const glm::dvec3 n = glm::cross(chord(l, i), chord(l, j));
+        const glm::dvec3 fan_normal(frame.nx[l], frame.ny[l], frame.nz[l]);
+        if (glm::dot(n, fan_normal) < 0.0) std::swap(i, j);
+        const std::size_t half = k[l] / 2;
+        out[0 * lanes + l] = fan[l][i] & index_bits;
+        out[1 * lanes + l] = fan[l][i + half] & index_bits;
+        out[2 * lanes + l] = fan[l][j] & index_bits;
+        out[3 * lanes + l] = fan[l][j + half] & index_bits;
+    };
+    constexpr double least_sine = 0.5;
+    // Same relative fans in every lane (a uniform stretch of a ring): common chords.
+    bool alike = true;
+    for (std::size_t l = 1; l < lanes && alike; ++l) {
+        alike = k[l] == k[0];
+        for (std::size_t j = 0; j < k[0] && alike; ++j)
+            alike = (fan[l][j] & index_bits) - (fan[0][j] & index_bits) == std::uint32_t(l);
+    }
+    if (alike) {
+        double best = 0.0;
+        std::size_t best_i = 0, best_j = 0;
+        for (std::size_t i = 0; i < k[0] / 2; ++i)
+            for (std::size_t j = i + 1; j < k[0] / 2; ++j) {
+                double worst = 1.0;
+                for (std::size_t l = 0; l < lanes; ++l)
+                    worst = std::min(worst, sine(l, i, j));
+                if (worst > best) best = worst, best_i = i, best_j = j;
+            }
+        if (best >= least_sine) {
+            for (std::size_t l = 0; l < lanes; ++l)
+                write(l, best_i, best_j);
+            return true;
+        }
+    }
+    for (std::size_t l = 0; l < lanes; ++l) {
+        double best = 0.0;
+        std::size_t best_i = 0, best_j = 0;
+        for (std::size_t i = 0; i < k[l] / 2; ++i)
+            for (std::size_t j = i + 1; j < k[l] / 2; ++j)
+                if (const double s = sine(l, i, j); s > best) best = s, best_i = i, best_j = j;
+        if (best < least_sine) return false;
+        write(l, best_i, best_j);
+    }
+    return true;
+}
+
 }  // namespace
 
 class BindingBuilder {
@@ -495,8 +580,11 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
     // Each block's padded fans, then its rest frames (with the deformer's own function, so at
     // rest it finds exactly these), and each rest normal as coordinates in its frame. A lane
     // without a frame (no triangles, zero area) gets only padding, so it never has one, and
-    // keeps its normal as it is. Last, whether the block is uniform: every lane's neighbour in
-    // a slot at the same offset from the lane's own vertex (a stretch of a tube's ring).
+    // keeps its normal as it is. A block whose eight vertices are all regular (see
+    // stencil_chords) takes its frames from the four-neighbour stencil instead, when it gives
+    // every lane a frame. Last, whether the block is uniform: every lane's neighbour in a slot
+    // at the same offset from the lane's own vertex (a stretch of a tube's ring).
+    Scratch<std::uint32_t> stencil_entries(4 * lanes * block_count);
 #pragma omp parallel for schedule(static) num_threads(threads)
     for (std::size_t block = 0; block < block_count; ++block) {
         const std::size_t first_vertex = block * lanes;
@@ -517,44 +605,66 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
         }
         detail::FrameBlock frame;
         detail::surface_frames(positions, entries, slots, first_vertex, vertex_count, frame);
-        float* const c_out = coordinates.data() + 3 * lanes * block;
+        // The rest normal of each lane, unit: as given, or the fan normal without one.
+        glm::vec3 rest_normal[lanes];
         for (std::size_t l = 0; l < lanes; ++l) {
             const std::size_t v = std::min(first_vertex + l, vertex_count - 1);
-            // Unit rest normals give unit deformed normals (the frames are orthonormal).
             const glm::vec3 given = has_normals ? mesh.normals[v] : glm::vec3(0.0f);
             const float given_length = glm::length(given);
-            const bool usable = given_length > 0.0f;
+            if (given_length > 0.0f)
+                rest_normal[l] = given / given_length;
+            else if (frame.valid[l])
+                rest_normal[l] = glm::vec3(frame.nx[l], frame.ny[l], frame.nz[l]);
+            else  // +Y if there is none, as compute_vertex_normals does
+                rest_normal[l] = glm::vec3(0.0f, 1.0f, 0.0f);
+        }
+        std::uint32_t* const stencil = stencil_entries.data() + 4 * lanes * block;
+        bool use_stencil = first_vertex + lanes <= vertex_count &&
+                           stencil_chords(positions, loose_fans.data(), loose_offsets.data(),
+                                          fan_count.data(), first_vertex, frame, stencil);
+        detail::FrameBlock stencil_frame;
+        if (use_stencil) {
+            detail::surface_frames(positions, stencil, 4 | detail::stencil_block_bit, first_vertex,
+                                   vertex_count, stencil_frame);
+            for (std::size_t l = 0; l < lanes; ++l)
+                use_stencil = use_stencil && stencil_frame.valid[l] != 0;
+        }
+        const detail::FrameBlock& rest_frame = use_stencil ? stencil_frame : frame;
+        float* const c_out = coordinates.data() + 3 * lanes * block;
+        for (std::size_t l = 0; l < lanes; ++l) {
+            // Unit rest normals give unit deformed normals (the frames are orthonormal).
+            const glm::vec3 n = rest_normal[l];
             glm::vec3 c;
-            if (frame.valid[l]) {
-                // Without a rest normal, the fan normal is the rest normal.
-                const glm::vec3 n = usable ? given / given_length
-                                           : glm::vec3(frame.nx[l], frame.ny[l], frame.nz[l]);
-                c = {n.x * frame.tx[l] + n.y * frame.ty[l] + n.z * frame.tz[l],
-                     n.x * frame.bx[l] + n.y * frame.by[l] + n.z * frame.bz[l],
-                     n.x * frame.nx[l] + n.y * frame.ny[l] + n.z * frame.nz[l]};
+            if (rest_frame.valid[l]) {
+                const detail::FrameBlock& f = rest_frame;
+                c = {n.x * f.tx[l] + n.y * f.ty[l] + n.z * f.tz[l],
+                     n.x * f.bx[l] + n.y * f.by[l] + n.z * f.bz[l],
+                     n.x * f.nx[l] + n.y * f.ny[l] + n.z * f.nz[l]};
             } else {
-                // No surface to follow: the normal stays as it is (+Y if there is none, as
-                // compute_vertex_normals does).
-                c = usable ? given / given_length : glm::vec3(0.0f, 1.0f, 0.0f);
+                // No surface to follow: the normal stays as it is.
+                c = n;
                 pad(l);
             }
             for (int axis = 0; axis < 3; ++axis)
                 c_out[std::size_t(axis) * lanes + l] = c[axis];
         }
+        const std::uint32_t* const rows = use_stencil ? stencil : entries;
+        const std::uint32_t row_count = use_stencil ? 4 : slots;
         bool uniform = first_vertex + lanes <= vertex_count;
-        for (std::uint32_t j = 0; j < slots && uniform; ++j) {
-            const std::uint32_t* row = entries + std::size_t(j) * lanes;
+        for (std::uint32_t j = 0; j < row_count && uniform; ++j) {
+            const std::uint32_t* row = rows + std::size_t(j) * lanes;
             for (std::size_t l = 1; l < lanes && uniform; ++l)
                 uniform = (row[l] & detail::fan_start_bit) == (row[0] & detail::fan_start_bit) &&
                           (row[l] & ~detail::fan_start_bit) - (row[0] & ~detail::fan_start_bit) ==
                               std::uint32_t(l);
         }
-        block_slots[block] = slots | (uniform ? detail::uniform_block_bit : 0u);
+        block_slots[block] = row_count | (use_stencil ? detail::stencil_block_bit : 0u) |
+                             (uniform ? detail::uniform_block_bit : 0u);
     }
     // Compacted: a uniform block keeps one entry per slot, the offset (and start flag).
     std::vector<std::uint32_t> block_offsets(block_count + 1, 0);
     for (std::size_t block = 0; block < block_count; ++block) {
-        const std::uint32_t slots = block_slots[block] & ~detail::uniform_block_bit;
+        const std::uint32_t slots = block_slots[block] & detail::block_slot_mask;
         const bool uniform = block_slots[block] & detail::uniform_block_bit;
         const std::size_t end = block_offsets[block] + std::size_t{slots} * (uniform ? 1 : lanes);
         if (end > std::numeric_limits<std::uint32_t>::max())
@@ -586,6 +696,7 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
     const std::size_t at_block_slots = plan.add<std::uint32_t>(block_count, storage_alignment);
     const std::size_t at_fans = plan.add<std::uint32_t>(fan_entry_count, storage_alignment);
     const std::size_t at_normals = plan.add<float>(3 * lanes * block_count, storage_alignment);
+    const std::size_t at_reach = plan.add<std::uint32_t>(block_count, storage_alignment);
 
     Binding binding;
     binding.storage_.reset(
@@ -615,6 +726,7 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
     const auto fans = array(at_fans, fan_entry_count, static_cast<std::uint32_t*>(nullptr));
     const auto normals_out =
         array(at_normals, 3 * lanes * block_count, static_cast<float*>(nullptr));
+    const auto reach_out = array(at_reach, block_count, static_cast<std::uint32_t*>(nullptr));
 
     for (std::size_t c = 0; c < cage_count; ++c) {
         const Cage& cage = rig.cages[c];
@@ -629,9 +741,11 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
     std::copy(block_slots.begin(), block_slots.end(), block_slots_out.begin());
 #pragma omp parallel for schedule(static) num_threads(threads)
     for (std::size_t block = 0; block < block_count; ++block) {
-        const std::uint32_t* from = general.data() + general_offsets[block];
+        const std::uint32_t* from = block_slots[block] & detail::stencil_block_bit
+                                        ? stencil_entries.data() + 4 * lanes * block
+                                        : general.data() + general_offsets[block];
         std::uint32_t* to = fans.data() + block_offsets[block];
-        const std::uint32_t slots = block_slots[block] & ~detail::uniform_block_bit;
+        const std::uint32_t slots = block_slots[block] & detail::block_slot_mask;
         if (block_slots[block] & detail::uniform_block_bit) {
             for (std::uint32_t j = 0; j < slots; ++j)
                 to[j] = detail::uniform_entry(from[std::size_t(j) * lanes], block * lanes);
@@ -640,6 +754,15 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
         }
         std::copy_n(coordinates.data() + 3 * lanes * block, 3 * lanes,
                     normals_out.data() + 3 * lanes * block);
+        std::size_t lo, hi;
+        detail::block_reach(to, block_slots[block], block * lanes, vertex_count, lo, hi);
+        const std::size_t chunk_first =
+            block / detail::deform_chunk_blocks * detail::deform_chunk_blocks * lanes;
+        const std::size_t chunk_end =
+            std::min(vertex_count, chunk_first + detail::deform_chunk_blocks * lanes);
+        reach_out[block] = lo >= chunk_first && hi < chunk_end
+                               ? static_cast<std::uint32_t>(hi - block * lanes)
+                               : detail::foreign_reach;
     }
 
     // ---- Carrying weights M_c: rest MVC of each child cage's vertices in its parent, in
@@ -804,6 +927,7 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
     binding.normal_block_slots_ = block_slots_out;
     binding.fan_entries_ = fans;
     binding.normal_coordinates_ = normals_out;
+    binding.normal_block_reach_ = reach_out;
     return binding;
 }
 
@@ -853,7 +977,7 @@ std::size_t Binding::frame_traffic_bytes(bool with_normals) const {
     if (with_normals)
         bytes += normal_block_offsets_.size_bytes() + normal_block_slots_.size_bytes() +
                  fan_entries_.size_bytes() + normal_coordinates_.size_bytes() +
-                 3 * sizeof(float) * vertex_count_;
+                 normal_block_reach_.size_bytes() + 3 * sizeof(float) * vertex_count_;
     return bytes;
 }
 

@@ -3,6 +3,7 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -19,23 +20,28 @@ namespace treecage {
 namespace detail {
 namespace {
 
-// out[3l..3l+2] = (x[l], y[l], z[l]) for the 8 lanes, with streaming stores. out must be
-// 16-byte aligned.
-void stream_interleaved(const float* x, const float* y, const float* z, float* out) {
+// out[3l..3l+2] = (x[l], y[l], z[l]) for the 8 lanes: with streaming stores (out 16-byte
+// aligned) or plain unaligned ones.
+template <bool streaming>
+inline void store_interleaved(const float* x, const float* y, const float* z, float* out) {
 #if defined(__SSE2__)
+    const auto store = [](float* to, __m128 v) {
+        if constexpr (streaming)
+            _mm_stream_ps(to, v);
+        else
+            _mm_storeu_ps(to, v);
+    };
     for (int h = 0; h < frame_lanes; h += 4) {
         const __m128 vx = _mm_loadu_ps(x + h), vy = _mm_loadu_ps(y + h), vz = _mm_loadu_ps(z + h);
-        const __m128 lo = _mm_unpacklo_ps(vx, vy);                                    // x0 y0 x1 y1
-        const __m128 hi = _mm_unpackhi_ps(vx, vy);                                    // x2 y2 x3 y3
-        const __m128 zx = _mm_shuffle_ps(vz, lo, _MM_SHUFFLE(2, 2, 0, 0));            // z0 z0 x1 x1
-        const __m128 yz = _mm_shuffle_ps(lo, vz, _MM_SHUFFLE(1, 1, 3, 3));            // y1 y1 z1 z1
-        const __m128 zx3 = _mm_shuffle_ps(vz, hi, _MM_SHUFFLE(2, 2, 2, 2));           // z2 z2 x3 x3
-        const __m128 yz3 = _mm_shuffle_ps(hi, vz, _MM_SHUFFLE(3, 3, 3, 3));           // y3 y3 z3 z3
-        _mm_stream_ps(out + 3 * h, _mm_shuffle_ps(lo, zx, _MM_SHUFFLE(2, 0, 1, 0)));  // x0 y0 z0 x1
-        _mm_stream_ps(out + 3 * h + 4,
-                      _mm_shuffle_ps(yz, hi, _MM_SHUFFLE(1, 0, 2, 0)));  // y1 z1 x2 y2
-        _mm_stream_ps(out + 3 * h + 8,
-                      _mm_shuffle_ps(zx3, yz3, _MM_SHUFFLE(2, 0, 2, 0)));  // z2 x3 y3 z3
+        const __m128 lo = _mm_unpacklo_ps(vx, vy);                                  // x0 y0 x1 y1
+        const __m128 hi = _mm_unpackhi_ps(vx, vy);                                  // x2 y2 x3 y3
+        const __m128 zx = _mm_shuffle_ps(vz, lo, _MM_SHUFFLE(2, 2, 0, 0));          // z0 z0 x1 x1
+        const __m128 yz = _mm_shuffle_ps(lo, vz, _MM_SHUFFLE(1, 1, 3, 3));          // y1 y1 z1 z1
+        const __m128 zx3 = _mm_shuffle_ps(vz, hi, _MM_SHUFFLE(2, 2, 2, 2));         // z2 z2 x3 x3
+        const __m128 yz3 = _mm_shuffle_ps(hi, vz, _MM_SHUFFLE(3, 3, 3, 3));         // y3 y3 z3 z3
+        store(out + 3 * h, _mm_shuffle_ps(lo, zx, _MM_SHUFFLE(2, 0, 1, 0)));        // x0 y0 z0 x1
+        store(out + 3 * h + 4, _mm_shuffle_ps(yz, hi, _MM_SHUFFLE(1, 0, 2, 0)));    // y1 z1 x2 y2
+        store(out + 3 * h + 8, _mm_shuffle_ps(zx3, yz3, _MM_SHUFFLE(2, 0, 2, 0)));  // z2 x3 y3 z3
     }
 #else
     for (int l = 0; l < frame_lanes; ++l) {
@@ -69,11 +75,26 @@ inline void portable_inverse_sqrt(const Lanes8& x, Lanes8& result) {
 void portable_frames(const float* positions, const std::uint32_t* entries, std::uint32_t slots,
                      std::size_t first_vertex, std::size_t vertex_count, FrameBlock& frames) {
     const bool uniform = slots & uniform_block_bit;
-    slots &= ~uniform_block_bit;
+    const bool stencil = slots & stencil_block_bit;
+    slots &= block_slot_mask;
     const auto own = [&](Row& row) {
         own_positions(positions, first_vertex, vertex_count - 1, row);
     };
-    if (uniform)
+    if (stencil && uniform)
+        stencil_frames(
+            frames,
+            [&](std::uint32_t j, Row& row) {
+                gather_uniform_row(positions, entries[j], first_vertex, row);
+            },
+            portable_inverse_sqrt);
+    else if (stencil)
+        stencil_frames(
+            frames,
+            [&](std::uint32_t j, Row& row) {
+                gather_row(positions, entries + std::size_t(j) * frame_lanes, row);
+            },
+            portable_inverse_sqrt);
+    else if (uniform)
         block_frames(
             slots, frames, own,
             [&](std::uint32_t j, Row& row) {
@@ -165,29 +186,179 @@ __attribute__((target("avx2"), flatten)) void avx2_frames(
         else
             own_positions(positions, first_vertex, vertex_count - 1, row);
     };
+    const auto uniform_row = [&](std::uint32_t j, Row & row) __attribute__((target("avx2"))) {
+        // Lane l's neighbour: vertex first_vertex + l + offset (see uniform_entry).
+        const std::ptrdiff_t offset = std::int32_t(entries[j]) >> 1;
+        avx2_load_points(positions + 3 * (std::ptrdiff_t(first_vertex) + offset), row);
+        row.open = Lanes8{} + (entries[j] & 1u ? 0.0f : 1.0f);
+    };
+    const auto general_row = [&](std::uint32_t j, Row & row) __attribute__((target("avx2"))) {
+        avx2_gather_row(positions, entries + std::size_t(j) * frame_lanes, row);
+    };
     const bool uniform = slots & uniform_block_bit;
-    slots &= ~uniform_block_bit;
-    if (uniform)
-        block_frames(
-            slots, frames, own,
-            [&](std::uint32_t j, Row & row) __attribute__((target("avx2"))) {
-                // Lane l's neighbour: vertex first_vertex + l + offset (see uniform_entry).
-                const std::ptrdiff_t offset = std::int32_t(entries[j]) >> 1;
-                avx2_load_points(positions + 3 * (std::ptrdiff_t(first_vertex) + offset), row);
-                row.open = Lanes8{} + (entries[j] & 1u ? 0.0f : 1.0f);
-            },
-            inverse_sqrt);
+    const bool stencil = slots & stencil_block_bit;
+    slots &= block_slot_mask;
+    if (stencil && uniform)
+        stencil_frames(frames, uniform_row, inverse_sqrt);
+    else if (stencil)
+        stencil_frames(frames, general_row, inverse_sqrt);
+    else if (uniform)
+        block_frames(slots, frames, own, uniform_row, inverse_sqrt);
     else
-        block_frames(
-            slots, frames, own,
-            [&](std::uint32_t j, Row & row) __attribute__((target("avx2"))) {
-                avx2_gather_row(positions, entries + std::size_t(j) * frame_lanes, row);
-            },
-            inverse_sqrt);
+        block_frames(slots, frames, own, general_row, inverse_sqrt);
 }
 #endif
 
+// ---- The deformer's per-block kernels: the same source for every instruction set (element-
+// wise IEEE operations, no FMA), instantiated once for the baseline and once for AVX2.
+
+// Vectors by reference only: returning one by value would change the ABI between the AVX and
+// the baseline code.
+inline void load8(const float* p, Lanes8& v) {
+    std::memcpy(&v, p, sizeof v);
+}
+
+/// One weight block: x = rest + Σ_k w_k d_k for its `lanes` vertices, the chain's controls
+/// broadcast and the weights one vector per row, summed in row order (the same bits on every
+/// path). w: (width + 3) rows of frame_lanes floats; chain: width control indices.
+inline void blend_block(const float* w, const std::uint32_t* chain, std::size_t width,
+                        const float* controls, Lanes8& x, Lanes8& y, Lanes8& z) {
+    Lanes8 ax{}, ay{}, az{}, wk;
+    for (std::size_t k = 0; k < width; ++k) {
+        const float* d = controls + 3 * std::size_t{chain[k]};
+        load8(w + k * frame_lanes, wk);
+        ax += wk * d[0];
+        ay += wk * d[1];
+        az += wk * d[2];
+    }
+    Lanes8 rx, ry, rz;
+    load8(w + width * frame_lanes, rx);
+    load8(w + (width + 1) * frame_lanes, ry);
+    load8(w + (width + 2) * frame_lanes, rz);
+    x = ax + rx;
+    y = ay + ry;
+    z = az + rz;
+}
+
+/// Positions of vertices [first, last) of one weight block whose lane 0 is vertex block_first.
+inline void position_block(const float* w, const std::uint32_t* chain, std::size_t width,
+                           const float* controls, std::size_t block_first, std::size_t first,
+                           std::size_t last, float* positions) {
+    Lanes8 x, y, z;
+    blend_block(w, chain, width, controls, x, y, z);
+    float xs[frame_lanes], ys[frame_lanes], zs[frame_lanes];
+    std::memcpy(xs, &x, sizeof xs);
+    std::memcpy(ys, &y, sizeof ys);
+    std::memcpy(zs, &z, sizeof zs);
+    if (first == block_first && last == block_first + frame_lanes) {
+        store_interleaved<false>(xs, ys, zs, positions + 3 * first);
+        return;
+    }
+    for (std::size_t v = first; v < last; ++v) {
+        const std::size_t l = v - block_first;
+        positions[3 * v + 0] = xs[l];
+        positions[3 * v + 1] = ys[l];
+        positions[3 * v + 2] = zs[l];
+    }
+}
+
+/// One block's normals from its frames: the rest normal's coordinates (c: 3 × frame_lanes) in
+/// the deformed frame. The frame turns with the surface, so the normal does (exactly, for a
+/// rigid motion); frame and coordinates are orthonormal and unit, so the result is unit to
+/// rounding. A lane without a frame holds its normal as it is. Streams the output past the
+/// caches (the normals are never read back here) when `stream`, which needs out 16-byte
+/// aligned and a whole block.
+inline void turn_normals(const FrameBlock& f, const float* c, std::size_t lane_end, bool stream,
+                         float* out) {
+    Lanes8 c0, c1, c2, tx, ty, tz, bx, by, bz, nx, ny, nz;
+    load8(c, c0);
+    load8(c + frame_lanes, c1);
+    load8(c + 2 * frame_lanes, c2);
+    load8(f.tx, tx);
+    load8(f.ty, ty);
+    load8(f.tz, tz);
+    load8(f.bx, bx);
+    load8(f.by, by);
+    load8(f.bz, bz);
+    load8(f.nx, nx);
+    load8(f.ny, ny);
+    load8(f.nz, nz);
+    Mask8 valid;
+    std::memcpy(&valid, f.valid, sizeof valid);
+    const Lanes8 fx = c0 * tx + c1 * bx + c2 * nx;
+    const Lanes8 fy = c0 * ty + c1 * by + c2 * ny;
+    const Lanes8 fz = c0 * tz + c1 * bz + c2 * nz;
+    const Lanes8 x = valid != 0 ? fx : c0, y = valid != 0 ? fy : c1, z = valid != 0 ? fz : c2;
+    float xs[frame_lanes], ys[frame_lanes], zs[frame_lanes];
+    std::memcpy(xs, &x, sizeof xs);
+    std::memcpy(ys, &y, sizeof ys);
+    std::memcpy(zs, &z, sizeof zs);
+    if (stream && lane_end == frame_lanes) {
+        store_interleaved<true>(xs, ys, zs, out);
+        return;
+    }
+    for (std::size_t l = 0; l < lane_end; ++l) {
+        out[3 * l + 0] = xs[l];
+        out[3 * l + 1] = ys[l];
+        out[3 * l + 2] = zs[l];
+    }
+}
+
+void portable_position_block(const float* w, const std::uint32_t* chain, std::size_t width,
+                             const float* controls, std::size_t block_first, std::size_t first,
+                             std::size_t last, float* positions) {
+    position_block(w, chain, width, controls, block_first, first, last, positions);
+}
+
+void portable_normal_block(const float* positions, const std::uint32_t* entries,
+                           std::uint32_t slots, std::size_t block, std::size_t vertex_count,
+                           const float* coordinates, bool stream, float* normals) {
+    FrameBlock frame;
+    portable_frames(positions, entries, slots, block * frame_lanes, vertex_count, frame);
+    turn_normals(frame, coordinates + 3 * frame_lanes * block,
+                 std::min<std::size_t>(frame_lanes, vertex_count - block * frame_lanes), stream,
+                 normals + 3 * frame_lanes * block);
+}
+
+#if TREECAGE_X86
+__attribute__((target("avx2"), flatten)) void avx2_position_block(
+    const float* w, const std::uint32_t* chain, std::size_t width, const float* controls,
+    std::size_t block_first, std::size_t first, std::size_t last, float* positions) {
+    position_block(w, chain, width, controls, block_first, first, last, positions);
+}
+
+__attribute__((target("avx2"), flatten)) void avx2_normal_block(
+    const float* positions, const std::uint32_t* entries, std::uint32_t slots, std::size_t block,
+    std::size_t vertex_count, const float* coordinates, bool stream, float* normals) {
+    FrameBlock frame;
+    avx2_frames(positions, entries, slots, block * frame_lanes, vertex_count, frame);
+    turn_normals(frame, coordinates + 3 * frame_lanes * block,
+                 std::min<std::size_t>(frame_lanes, vertex_count - block * frame_lanes), stream,
+                 normals + 3 * frame_lanes * block);
+}
+#endif
+
+using PositionBlock = void (*)(const float*, const std::uint32_t*, std::size_t, const float*,
+                               std::size_t, std::size_t, std::size_t, float*);
+using NormalBlock = void (*)(const float*, const std::uint32_t*, std::uint32_t, std::size_t,
+                             std::size_t, const float*, bool, float*);
+
 }  // namespace
+
+/// The deformer's kernels for this processor, chosen once: AVX2 when it has it, else the
+/// baseline (SSE2 on x86-64). The same bits either way.
+struct DeformKernels {
+    PositionBlock position_block;
+    NormalBlock normal_block;
+};
+
+DeformKernels deform_kernels() {
+#if TREECAGE_X86
+    static const bool has_avx2 = __builtin_cpu_supports("avx2");
+    if (has_avx2) return {avx2_position_block, avx2_normal_block};
+#endif
+    return {portable_position_block, portable_normal_block};
+}
 
 void surface_frames(const float* positions, const std::uint32_t* entries, std::uint32_t slots,
                     std::size_t first_vertex, std::size_t vertex_count, FrameBlock& frames) {
@@ -202,7 +373,7 @@ void surface_frames(const float* positions, const std::uint32_t* entries, std::u
 
 namespace {
 
-constexpr int lanes = Binding::lanes;
+constexpr std::size_t lanes = Binding::lanes;
 static_assert(lanes == detail::frame_lanes);
 
 bool overlap(std::span<const float> a, std::span<const float> b) {
@@ -243,137 +414,139 @@ Status DeformJob::Validate() const {
     return ok_status();
 }
 
+namespace {
+
+// Vertices [next, limit) of one chunk, position blocks computed on demand in vertex order.
+// Run: Binding::Run (private to the binding; its friend DeformJob names it).
+template <class Run, std::uint32_t no_chain>
+class PositionCursor {
+public:
+    PositionCursor(const Run* runs, std::size_t run_count, const float* weights,
+                   const std::uint32_t* chain_offsets, const std::uint32_t* chain_controls,
+                   const float* controls, float* positions, detail::PositionBlock kernel)
+        : runs_(runs),
+          run_count_(run_count),
+          weights_(weights),
+          chain_offsets_(chain_offsets),
+          chain_controls_(chain_controls),
+          controls_(controls),
+          positions_(positions),
+          kernel_(kernel) {}
+
+    /// Starts a chunk: nothing computed in [first, last) yet.
+    void start(std::size_t first, std::size_t last) {
+        next_ = first;
+        limit_ = last;
+        run_ = static_cast<std::size_t>(
+            std::upper_bound(runs_, runs_ + run_count_, first,
+                             [](std::size_t v, const Run& run) { return v < run.first_vertex; }) -
+            runs_);
+        run_ = run_ == 0 ? 0 : run_ - 1;
+    }
+
+    /// Computes the positions of the chunk's vertices up to at least `to` (whole weight blocks,
+    /// clipped to the chunk).
+    void advance_to(std::size_t to) {
+        to = std::min(to, limit_);
+        while (next_ < to) {
+            while (runs_[run_].first_vertex + runs_[run_].vertex_count <= next_)
+                ++run_;
+            const Run& run = runs_[run_];
+            const std::uint32_t* chain = nullptr;
+            std::size_t width = 0;
+            if (run.chain != no_chain) {
+                chain = chain_controls_ + chain_offsets_[run.chain];
+                width = chain_offsets_[run.chain + 1] - chain_offsets_[run.chain];
+            }
+            const std::size_t block = (next_ - run.first_vertex) / lanes;
+            const std::size_t block_first = run.first_vertex + block * lanes;
+            const std::size_t end = std::min(
+                {block_first + lanes, run.first_vertex + std::size_t{run.vertex_count}, limit_});
+            kernel_(weights_ + run.weight_offset + block * (width + 3) * lanes, chain, width,
+                    controls_, block_first, next_, end, positions_);
+            next_ = end;
+        }
+    }
+
+private:
+    const Run* runs_;
+    std::size_t run_count_;
+    const float* weights_;
+    const std::uint32_t* chain_offsets_;
+    const std::uint32_t* chain_controls_;
+    const float* controls_;
+    float* positions_;
+    detail::PositionBlock kernel_;
+    std::size_t run_ = 0, next_ = 0, limit_ = 0;
+};
+
+}  // namespace
+
 Status DeformJob::Run() const {
     if (Status s = Validate(); !s) return s;
     const Binding& b = *binding;
     const std::size_t vertex_count = b.vertex_count_;
-    const float* const control_data = controls.data();
     float* const out_positions = positions.data();
     float* const out_normals = normals.empty() ? nullptr : normals.data();
-    const Binding::Run* const runs = b.runs_.data();
-    const std::size_t run_count = b.runs_.size();
-    const float* const weights = b.weights_.data();
-    const std::uint32_t* const chain_offsets = b.chain_offsets_.data();
-    const std::uint32_t* const chain_controls = b.chain_controls_.data();
+    const detail::DeformKernels kernels = detail::deform_kernels();
     // Automatic: a small mesh deforms faster on one thread than a team takes to wake.
     const int thread_count = threads > 0            ? threads
                              : vertex_count < 32768 ? 1
                                                     : omp_get_max_threads();
+    const std::size_t block_count = (vertex_count + lanes - 1) / lanes;
+    constexpr std::size_t chunk_blocks = detail::deform_chunk_blocks;
+    const std::size_t chunk_count = (block_count + chunk_blocks - 1) / chunk_blocks;
+    const std::uint32_t* const block_offsets = b.normal_block_offsets_.data();
+    const std::uint32_t* const block_slots = b.normal_block_slots_.data();
+    const std::uint32_t* const fans = b.fan_entries_.data();
+    const float* const coordinates = b.normal_coordinates_.data();
+    const std::uint32_t* const reach = b.normal_block_reach_.data();
+    // The normals are never read back here: write them past the caches (no read for ownership,
+    // 12 B per vertex less traffic) when the output is 16-byte aligned.
+    const bool stream = reinterpret_cast<std::uintptr_t>(out_normals) % 16 == 0;
+    // Chunks of whole blocks go to whichever thread is free (a core taken by other work does not
+    // hold the frame up). In a chunk, positions and normals are interleaved: a block's normals
+    // are computed as soon as the positions it reads are, while they are still in the cache,
+    // and the frame arithmetic overlaps the streaming of the weights. A block that reads
+    // another chunk's positions waits for the barrier. Every vertex's arithmetic is the same
+    // whoever computes it and when, so the bits do not depend on the threads.
+    std::atomic<std::size_t> next_chunk{0}, next_late_chunk{0};
+    const auto normal_block = [&](std::size_t block) {
+        kernels.normal_block(out_positions, fans + block_offsets[block], block_slots[block], block,
+                             vertex_count, coordinates, stream, out_normals);
+    };
 
 #pragma omp parallel num_threads(thread_count)
     {
-        const auto team = static_cast<std::size_t>(omp_get_num_threads());
-        const auto me = static_cast<std::size_t>(omp_get_thread_num());
-        const std::size_t begin = vertex_count * me / team;
-        const std::size_t end = vertex_count * (me + 1) / team;
-
-        // Positions: per run, per block of `lanes` vertices, x = rest + Σ_k w_k d_k with the
-        // chain's controls broadcast and the block's weights one vector per row.
-        std::size_t r =
-            static_cast<std::size_t>(std::upper_bound(runs, runs + run_count, begin,
-                                                      [](std::size_t v, const Binding::Run& run) {
-                                                          return v < run.first_vertex;
-                                                      }) -
-                                     runs);
-        r = r == 0 ? 0 : r - 1;
-        for (; begin < end && r < run_count && runs[r].first_vertex < end; ++r) {
-            const Binding::Run& run = runs[r];
-            const std::size_t first = std::max<std::size_t>(begin, run.first_vertex);
-            const std::size_t last =
-                std::min<std::size_t>(end, run.first_vertex + run.vertex_count);
-            if (first >= last) continue;
-            const std::uint32_t* chain = nullptr;
-            std::size_t width = 0;
-            if (run.chain != Binding::no_chain) {
-                chain = chain_controls + chain_offsets[run.chain];
-                width = chain_offsets[run.chain + 1] - chain_offsets[run.chain];
-            }
-            const std::size_t rows = width + 3;
-            const std::size_t first_block = (first - run.first_vertex) / lanes;
-            const std::size_t last_block = (last - 1 - run.first_vertex) / lanes;
-            for (std::size_t block = first_block; block <= last_block; ++block) {
-                const float* w = weights + run.weight_offset + block * rows * lanes;
-                float ax[lanes] = {}, ay[lanes] = {}, az[lanes] = {};
-                for (std::size_t k = 0; k < width; ++k) {
-                    const float* d = control_data + 3 * std::size_t{chain[k]};
-                    const float dx = d[0], dy = d[1], dz = d[2];
-                    const float* wk = w + k * lanes;
-                    for (int l = 0; l < lanes; ++l) {
-                        ax[l] += wk[l] * dx;
-                        ay[l] += wk[l] * dy;
-                        az[l] += wk[l] * dz;
-                    }
+        PositionCursor<Binding::Run, Binding::no_chain> cursor(
+            b.runs_.data(), b.runs_.size(), b.weights_.data(), b.chain_offsets_.data(),
+            b.chain_controls_.data(), controls.data(), out_positions, kernels.position_block);
+        for (;;) {
+            const std::size_t chunk = next_chunk.fetch_add(1, std::memory_order_relaxed);
+            if (chunk >= chunk_count) break;
+            const std::size_t first_block = chunk * chunk_blocks;
+            const std::size_t end_block = std::min(block_count, first_block + chunk_blocks);
+            const std::size_t first = first_block * lanes;
+            const std::size_t last = std::min(vertex_count, end_block * lanes);
+            cursor.start(first, last);
+            if (out_normals != nullptr)
+                for (std::size_t block = first_block; block < end_block; ++block) {
+                    if (reach[block] == detail::foreign_reach) continue;
+                    cursor.advance_to(block * lanes + reach[block] + 1);
+                    normal_block(block);
                 }
-                const float* rx = w + width * lanes;
-                const float* ry = rx + lanes;
-                const float* rz = ry + lanes;
-                for (int l = 0; l < lanes; ++l) {
-                    ax[l] += rx[l];
-                    ay[l] += ry[l];
-                    az[l] += rz[l];
-                }
-                const std::size_t block_first = run.first_vertex + block * lanes;
-                const std::size_t from = std::max(first, block_first);
-                const std::size_t to = std::min(last, block_first + lanes);
-                for (std::size_t v = from; v < to; ++v) {
-                    const std::size_t l = v - block_first;
-                    out_positions[3 * v + 0] = ax[l];
-                    out_positions[3 * v + 1] = ay[l];
-                    out_positions[3 * v + 2] = az[l];
-                }
-            }
+            cursor.advance_to(last);
         }
-
         if (out_normals != nullptr) {
-            // Every thread's neighbours must be in place before anyone reads them.
+            // The blocks that read another chunk's positions, once every position is in place.
 #pragma omp barrier
-            // Whole blocks of `lanes` vertices per thread, the frames computed lane-parallel.
-            const std::size_t block_count = (vertex_count + lanes - 1) / lanes;
-            const std::size_t first_block = block_count * me / team;
-            const std::size_t end_block = block_count * (me + 1) / team;
-            const std::uint32_t* const block_offsets = b.normal_block_offsets_.data();
-            const std::uint32_t* const block_slots = b.normal_block_slots_.data();
-            const std::uint32_t* const fans = b.fan_entries_.data();
-            const float* const coordinates = b.normal_coordinates_.data();
-            // The normals are never read back here: write them past the caches (no read for
-            // ownership, 12 B per vertex less traffic) when the output is 16-byte aligned.
-            const bool stream = reinterpret_cast<std::uintptr_t>(out_normals) % 16 == 0;
-            for (std::size_t block = first_block; block < end_block; ++block) {
-                detail::FrameBlock frame;
-                detail::surface_frames(out_positions, fans + block_offsets[block],
-                                       block_slots[block], block * lanes, vertex_count, frame);
-                // The rest normal's coordinates in the deformed frame: the frame turns with the
-                // surface, so the normal does (exactly, for a rigid motion). Frame and
-                // coordinates are orthonormal and unit, so the result is unit to rounding. A
-                // lane without a frame holds its normal as it is.
-                const float* c0 = coordinates + 3 * lanes * block;
-                const float* c1 = c0 + lanes;
-                const float* c2 = c1 + lanes;
-                float x[lanes], y[lanes], z[lanes];
-                for (int l = 0; l < lanes; ++l) {
-                    const bool valid = frame.valid[l] != 0;
-                    const float fx =
-                        c0[l] * frame.tx[l] + c1[l] * frame.bx[l] + c2[l] * frame.nx[l];
-                    const float fy =
-                        c0[l] * frame.ty[l] + c1[l] * frame.by[l] + c2[l] * frame.ny[l];
-                    const float fz =
-                        c0[l] * frame.tz[l] + c1[l] * frame.bz[l] + c2[l] * frame.nz[l];
-                    x[l] = valid ? fx : c0[l];
-                    y[l] = valid ? fy : c1[l];
-                    z[l] = valid ? fz : c2[l];
-                }
-                const std::size_t lane_end =
-                    std::min<std::size_t>(lanes, vertex_count - block * lanes);
-                float* out = out_normals + 3 * block * lanes;
-                if (stream && lane_end == lanes) {
-                    detail::stream_interleaved(x, y, z, out);
-                } else {
-                    for (std::size_t l = 0; l < lane_end; ++l) {
-                        out[3 * l + 0] = x[l];
-                        out[3 * l + 1] = y[l];
-                        out[3 * l + 2] = z[l];
-                    }
-                }
+            for (;;) {
+                const std::size_t chunk = next_late_chunk.fetch_add(1, std::memory_order_relaxed);
+                if (chunk >= chunk_count) break;
+                const std::size_t first_block = chunk * chunk_blocks;
+                const std::size_t end_block = std::min(block_count, first_block + chunk_blocks);
+                for (std::size_t block = first_block; block < end_block; ++block)
+                    if (reach[block] == detail::foreign_reach) normal_block(block);
             }
             // Streaming stores are weakly ordered: finish them before the team disbands.
             if (stream) detail::store_fence();

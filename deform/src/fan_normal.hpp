@@ -26,6 +26,43 @@ inline constexpr std::uint32_t fan_start_bit = 0x80000000u;
 inline constexpr int frame_lanes = 8;
 /// In a block's slot count: the block is uniform.
 inline constexpr std::uint32_t uniform_block_bit = 0x80000000u;
+/// In a block's slot count: the block's frames come from the four-neighbour stencil (its four
+/// rows are a, b, c, d of every lane; see stencil_frames), not from fans.
+inline constexpr std::uint32_t stencil_block_bit = 0x40000000u;
+inline constexpr std::uint32_t block_slot_mask = ~(uniform_block_bit | stencil_block_bit);
+
+/// The deformer's unit of work, in blocks of frame_lanes vertices: chunk c is blocks
+/// [c·deform_chunk_blocks, (c + 1)·deform_chunk_blocks). A block's normals are computed with its
+/// chunk's positions when it reads no vertex of another chunk (see Binding's block reach).
+inline constexpr std::size_t deform_chunk_blocks = 2048;
+/// A block's reach when it reads a vertex of another chunk.
+inline constexpr std::uint32_t foreign_reach = 0xffffffffu;
+
+/// The vertices a block's frames read, [lo, hi] inclusive: its own (first_vertex … clamped to
+/// vertex_count − 1) and its neighbours. entries and slots as for surface_frames.
+inline void block_reach(const std::uint32_t* entries, std::uint32_t slots, std::size_t first_vertex,
+                        std::size_t vertex_count, std::size_t& lo, std::size_t& hi) {
+    lo = first_vertex;
+    hi =
+        (first_vertex + frame_lanes < vertex_count ? first_vertex + frame_lanes : vertex_count) - 1;
+    const std::uint32_t rows = slots & block_slot_mask;
+    if (slots & uniform_block_bit) {
+        std::ptrdiff_t least = 0, most = 0;
+        for (std::uint32_t j = 0; j < rows; ++j) {
+            const std::ptrdiff_t offset = std::int32_t(entries[j]) >> 1;
+            least = offset < least ? offset : least;
+            most = offset > most ? offset : most;
+        }
+        lo = std::size_t(std::ptrdiff_t(lo) + least);
+        hi = std::size_t(std::ptrdiff_t(hi) + most);
+        return;
+    }
+    for (std::size_t i = 0; i < std::size_t{rows} * frame_lanes; ++i) {
+        const std::size_t v = entries[i] & ~fan_start_bit;
+        lo = v < lo ? v : lo;
+        hi = v > hi ? v : hi;
+    }
+}
 
 /// A uniform row's entry from its first lane's general entry: twice the offset from the lane's
 /// vertex to its neighbour (two's complement), plus 1 for a fan start.
@@ -59,8 +96,10 @@ inline void gather_row(const float* positions, const std::uint32_t* entries, Row
         row.x[l] = q[0];
         row.y[l] = q[1];
         row.z[l] = q[2];
-        std::uint32_t one_or_zero = ((entry >> 31) - 1u) & 0x3f800000u;
-        std::memcpy(&row.open[l], &one_or_zero, sizeof(float));
+        const std::uint32_t one_or_zero = ((entry >> 31) - 1u) & 0x3f800000u;
+        float open = 0.0f;  // a vector element has no address under clang: copy through a float
+        std::memcpy(&open, &one_or_zero, sizeof(float));
+        row.open[l] = open;
     }
 }
 
@@ -153,8 +192,48 @@ inline void block_frames(std::uint32_t slots, FrameBlock& f, Own own, Gather gat
     std::memcpy(f.valid, &valid, sizeof valid);
 }
 
+/// The four-neighbour stencil of a regular vertex (one closed fan of an even number of
+/// neighbours, two of its chords through the vertex chosen at bind time): rows 0..3 hold every
+/// lane's neighbours a, b, c, d; t along the chord a − b, n along (a − b) × (c − d), b = n × t.
+/// One cross product from four rows instead of one per fan entry; the chord is orthogonal to n
+/// by construction, so it needs no projection. A lane is invalid when the chords are (nearly)
+/// parallel. gather and inverse_sqrt as for block_frames.
+template <class Gather, class InverseSqrt>
+inline void stencil_frames(FrameBlock& f, Gather gather, InverseSqrt inverse_sqrt) {
+    Row a, b;
+    gather(0, a);
+    gather(1, b);
+    const Lanes8 ex = a.x - b.x, ey = a.y - b.y, ez = a.z - b.z;
+    gather(2, a);
+    gather(3, b);
+    const Lanes8 gx = a.x - b.x, gy = a.y - b.y, gz = a.z - b.z;
+    const Lanes8 nx = ey * gz - ez * gy, ny = ez * gx - ex * gz, nz = ex * gy - ey * gx;
+    const Lanes8 n_squared = nx * nx + ny * ny + nz * nz;
+    const Lanes8 e_squared = ex * ex + ey * ey + ez * ez;
+    const Lanes8 g_squared = gx * gx + gy * gy + gz * gz;
+    // |n|² = |e|²|g|² sin²: invalid below a sine of 1e-6 (and for no area at all).
+    const Mask8 valid = (n_squared > 0.0f) & (n_squared > 1e-12f * (e_squared * g_squared));
+    Lanes8 n_scale, e_scale;
+    inverse_sqrt(n_squared, n_scale);
+    inverse_sqrt(e_squared, e_scale);
+    const Lanes8 mx = nx * n_scale, my = ny * n_scale, mz = nz * n_scale;
+    const Lanes8 sx = ex * e_scale, sy = ey * e_scale, sz = ez * e_scale;
+    const Lanes8 bx = my * sz - mz * sy, by = mz * sx - mx * sz, bz = mx * sy - my * sx;
+    std::memcpy(f.tx, &sx, sizeof sx);
+    std::memcpy(f.ty, &sy, sizeof sy);
+    std::memcpy(f.tz, &sz, sizeof sz);
+    std::memcpy(f.bx, &bx, sizeof bx);
+    std::memcpy(f.by, &by, sizeof by);
+    std::memcpy(f.bz, &bz, sizeof bz);
+    std::memcpy(f.nx, &mx, sizeof mx);
+    std::memcpy(f.ny, &my, sizeof my);
+    std::memcpy(f.nz, &mz, sizeof mz);
+    std::memcpy(f.valid, &valid, sizeof valid);
+}
+
 /// The frames of the frame_lanes vertices of one block (defined in deform_job.cpp). slots: the
-/// row count, with uniform_block_bit for a uniform block. AVX2 (with its hardware gather for
+/// row count, with uniform_block_bit for a uniform block and stencil_block_bit for a stencil
+/// block (four rows, entries without fan_start_bit). AVX2 (with its hardware gather for
 /// general rows) when the processor has it, checked once; else SSE. The same operations per
 /// lane on every path, hence the same bits. positions: #V×3, vertex_count ≥ 1 and
 /// 3·vertex_count < 2³¹.

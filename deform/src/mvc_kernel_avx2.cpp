@@ -10,8 +10,12 @@
 #if defined(__x86_64__) || defined(__i386__)
 #include <immintrin.h>
 
+#if defined(__clang__)
+#pragma clang attribute push(__attribute__((target("avx2,fma"))), apply_to = function)
+#else
 #pragma GCC push_options
 #pragma GCC target("avx2,fma")
+#endif
 #include "detail/mvc_kernel_impl.hpp"
 
 namespace treecage::detail {
@@ -35,7 +39,11 @@ std::uint32_t block(const MvcKernelCage& cage, const float* points, float* rows,
 
 }  // namespace
 }  // namespace treecage::detail
+#if defined(__clang__)
+#pragma clang attribute pop
+#else
 #pragma GCC pop_options
+#endif
 
 namespace treecage::detail {
 

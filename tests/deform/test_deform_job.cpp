@@ -13,6 +13,8 @@
 #include <map>
 #include <new>
 #include <tuple>
+#include <utility>
+#include <vector>
 
 #include <glm/geometric.hpp>
 #include <glm/gtc/matrix_transform.hpp>
@@ -20,6 +22,7 @@
 
 #include "test_support.hpp"
 #include "treecage/deform/binding.hpp"
+#include "treecage/deform/cage.hpp"
 #include "treecage/deform/cage_rig.hpp"
 #include "treecage/deform/deform_job.hpp"
 #include "treecage/engine/generator.hpp"
@@ -372,6 +375,212 @@ TEST(DeformJob, NormalsFollowTheCofactorOfTheJacobian) {
                 EXPECT_LT(leaning.p99, 30.0f);
             }
         }
+}
+
+// ---- Normals of simple surfaces with known normals, bound to one box cage (a one-cage rig:
+// every vertex on branch 0, the paper's equation (1) with nothing to blend). Under an affine map
+// A of the cage the mesh moves by A (linear precision), and the exact normal of the deformed
+// surface is cof(A)·n.
+
+Binding bind_in_box(const Mesh& mesh) {
+    std::vector<std::uint32_t> all(mesh.vertex_count());
+    for (std::uint32_t v = 0; v < all.size(); ++v)
+        all[v] = v;
+    const Result<OrientedBox> box = fit_oriented_box(mesh.positions, all, glm::vec3(0.0f),
+                                                     glm::vec3(0.0f, 0.0f, 1.0f), 0.05f, "test");
+    EXPECT_TRUE(box) << box.error().message;
+    CageRig rig;
+    Cage cage;
+    cage.box = *box;
+    cage.vertex_count = std::uint32_t(box_cage_vertex_count(1));
+    cage.triangles.resize(3 * box_cage_triangle_count(1));
+    rig.rest_vertices.resize(3 * cage.vertex_count);
+    box_cage_mesh(*box, 1, rig.rest_vertices, cage.triangles);
+    rig.cages.push_back(cage);
+    rig.branch_cage = {0};
+    BindOptions options;
+    options.seam_width = 0.0f;
+    Result<Binding> binding = build_binding(mesh, rig, options);
+    EXPECT_TRUE(binding) << binding.error().message;
+    return std::move(*binding);
+}
+
+// Controls that move every cage vertex by p ↦ A p + shift.
+std::vector<float> affine_controls(const Binding& binding, const glm::mat3& a, glm::vec3 shift) {
+    const std::span<const float> rest = binding.cage_rest_positions();
+    std::vector<float> targets(rest.size()), controls(rest.size());
+    for (std::size_t i = 0; i < rest.size(); i += 3) {
+        const glm::vec3 p = a * glm::vec3(rest[i], rest[i + 1], rest[i + 2]) + shift;
+        targets[i] = p.x;
+        targets[i + 1] = p.y;
+        targets[i + 2] = p.z;
+    }
+    controls_from_cage_positions(binding, targets, controls);
+    return controls;
+}
+
+// A stretch, a shear and a turn: far from a rigid motion (normals turn by up to ~40°).
+glm::mat3 anisotropic_map() {
+    glm::mat3 a(1.0f);
+    a[0] = {1.7f, 0.0f, 0.2f};  // columns
+    a[1] = {0.5f, 0.8f, 0.0f};
+    a[2] = {0.0f, 0.3f, 1.3f};
+    return glm::mat3(glm::rotate(glm::mat4(1.0f), 0.4f, glm::vec3(0, 0, 1))) * a;
+}
+
+// A unit icosphere subdivided `levels` times, normals = positions. Its first 12 vertices (the
+// icosahedron's) have 5 neighbours, every other one 6.
+Mesh icosphere(int levels) {
+    Mesh mesh;
+    const float t = (1.0f + std::sqrt(5.0f)) / 2.0f;
+    for (glm::vec3 p :
+         {glm::vec3(-1, t, 0), glm::vec3(1, t, 0), glm::vec3(-1, -t, 0), glm::vec3(1, -t, 0),
+          glm::vec3(0, -1, t), glm::vec3(0, 1, t), glm::vec3(0, -1, -t), glm::vec3(0, 1, -t),
+          glm::vec3(t, 0, -1), glm::vec3(t, 0, 1), glm::vec3(-t, 0, -1), glm::vec3(-t, 0, 1)})
+        mesh.positions.push_back(glm::normalize(p));
+    mesh.indices = {0, 11, 5,  0, 5,  1, 0, 1, 7, 0, 7,  10, 0, 10, 11, 1, 5, 9, 5, 11,
+                    4, 11, 10, 2, 10, 7, 6, 7, 1, 8, 3,  9,  4, 3,  4,  2, 3, 2, 6, 3,
+                    6, 8,  3,  8, 9,  4, 9, 5, 2, 4, 11, 6,  2, 10, 8,  6, 7, 9, 8, 1};
+    for (int level = 0; level < levels; ++level) {
+        std::map<std::pair<std::uint32_t, std::uint32_t>, std::uint32_t> midpoint;
+        auto middle = [&](std::uint32_t a, std::uint32_t b) {
+            const auto key = std::minmax(a, b);
+            auto [it, inserted] = midpoint.try_emplace({key.first, key.second}, 0u);
+            if (inserted) {
+                it->second = std::uint32_t(mesh.positions.size());
+                mesh.positions.push_back(glm::normalize(mesh.positions[a] + mesh.positions[b]));
+            }
+            return it->second;
+        };
+        std::vector<std::uint32_t> finer;
+        for (std::size_t i = 0; i < mesh.indices.size(); i += 3) {
+            const std::uint32_t a = mesh.indices[i], b = mesh.indices[i + 1],
+                                c = mesh.indices[i + 2];
+            const std::uint32_t ab = middle(a, b), bc = middle(b, c), ca = middle(c, a);
+            finer.insert(finer.end(), {a, ab, ca, b, bc, ab, c, ca, bc, ab, bc, ca});
+        }
+        mesh.indices = std::move(finer);
+    }
+    mesh.normals = mesh.positions;
+    mesh.branch_ids.assign(mesh.positions.size(), 0);
+    return mesh;
+}
+
+// An open tube along z: `sides` vertices per ring plus a UV-seam copy of the first, `rings`
+// rings, quads split along one diagonal, analytic (radial) normals. Inner vertices have 6
+// neighbours (the seam copies welded), the two end rings are open.
+Mesh tube(std::uint32_t sides, std::uint32_t rings, float radius, float length) {
+    Mesh mesh;
+    const std::uint32_t row = sides + 1;
+    for (std::uint32_t j = 0; j < rings; ++j)
+        for (std::uint32_t i = 0; i <= sides; ++i) {
+            const float angle = 2.0f * 3.14159265f * float(i % sides) / float(sides);
+            const glm::vec3 radial(std::cos(angle), std::sin(angle), 0.0f);
+            mesh.positions.push_back(radius * radial +
+                                     glm::vec3(0, 0, length * float(j) / float(rings - 1)));
+            mesh.normals.push_back(radial);
+        }
+    for (std::uint32_t j = 0; j + 1 < rings; ++j)
+        for (std::uint32_t i = 0; i < sides; ++i) {
+            const std::uint32_t a = j * row + i, b = a + 1, c = a + row + 1, d = a + row;
+            mesh.indices.insert(mesh.indices.end(), {a, b, c, a, c, d});
+        }
+    mesh.branch_ids.assign(mesh.positions.size(), 0);
+    return mesh;
+}
+
+// The angle between two directions, accurate for small angles too (acos of a float dot
+// product cannot resolve less than ~0.02°).
+float precise_angle_degrees(glm::vec3 a, glm::vec3 b) {
+    const glm::dvec3 u(a), w(b);
+    return float(std::atan2(glm::length(glm::cross(u, w)), glm::dot(u, w)) * 180.0 /
+                 3.14159265358979);
+}
+
+// Angles between the deformed normals and cof(A)·n, per vertex; and the largest distance of a
+// deformed position from A p + shift (the binding's float precision, which bounds how exactly
+// any normal rule can follow).
+std::vector<float> affine_normal_errors(const Mesh& mesh, const Binding& binding,
+                                        const glm::mat3& a, int threads,
+                                        float* position_error = nullptr) {
+    const glm::vec3 shift = {0.3f, -0.2f, 0.5f};
+    const std::vector<float> controls = affine_controls(binding, a, shift);
+    const Frame frame = run(binding, controls, threads);
+    const glm::mat3 cofactor = glm::determinant(a) * glm::transpose(glm::inverse(a));
+    std::vector<float> errors;
+    float worst = 0.0f;
+    for (std::size_t v = 0; v < mesh.vertex_count(); ++v) {
+        errors.push_back(precise_angle_degrees(at(frame.normals, v), cofactor * mesh.normals[v]));
+        worst =
+            std::max(worst, glm::distance(at(frame.positions, v), a * mesh.positions[v] + shift));
+    }
+    if (position_error != nullptr) *position_error = worst;
+    return errors;
+}
+
+TEST(DeformJob, NormalsOfAnAffinelyMappedTubeAreExact) {
+    const std::uint32_t sides = 24, rings = 40;
+    const float length = 6.0f;
+    const Mesh mesh = tube(sides, rings, 1.0f, length);
+    const Binding binding = bind_in_box(mesh);
+    const glm::mat3 a = anisotropic_map();
+    float position_error = 0.0f;
+    const std::vector<float> errors = affine_normal_errors(mesh, binding, a, 2, &position_error);
+    // Inner rings: every chord of the four-neighbour stencil lies in the tube's tangent plane
+    // (a ring chord, an axial one, or a diagonal symmetric about the vertex), so the stencil's
+    // normal is the analytic one and maps by cof(A): exact but for the positions' own error,
+    // which turns a chord by at most about 2·error / |chord| (the shortest chord: two axial
+    // steps).
+    const float shortest_chord = 2.0f * length / float(rings - 1);
+    const float bound = 2.0f * (2.0f * position_error / shortest_chord) * 180.0f / 3.14159265f;
+    // The open end rings take their frames from fans, one-sided there: their fan normal leans
+    // off the radial one (by up to half a facet, 7.5°), and the carried normal follows the
+    // surface to within a fraction of that lean.
+    const std::size_t row = sides + 1;
+    float inner = 0.0f, ends = 0.0f, turned = 0.0f;
+    const glm::mat3 cofactor = glm::determinant(a) * glm::transpose(glm::inverse(a));
+    for (std::size_t v = 0; v < mesh.vertex_count(); ++v) {
+        const bool end = v < row || v >= mesh.vertex_count() - row;
+        float& worst = end ? ends : inner;
+        worst = std::max(worst, errors[v]);
+        turned = std::max(turned, angle_degrees(mesh.normals[v], cofactor * mesh.normals[v]));
+    }
+    std::printf(
+        "tube: positions within %.2g; normal vs cof(A)·n: inner rings max %.5f° (bound "
+        "%.5f°), end rings max %.3f°; the map turns normals by up to %.1f°\n",
+        double(position_error), double(inner), double(bound), double(ends), double(turned));
+    EXPECT_LT(position_error, 1e-4f);
+    EXPECT_LT(inner, bound) << "positions within " << position_error;
+    EXPECT_LT(ends, 5.0f);
+    EXPECT_GT(turned, 20.0f);  // the map does turn the normals: the test can tell
+}
+
+TEST(DeformJob, NormalsOfAnAffinelyMappedSphereFollowCofactor) {
+    const Mesh mesh = icosphere(3);
+    const Binding binding = bind_in_box(mesh);
+    const glm::mat3 a = anisotropic_map();
+    const std::vector<float> errors = affine_normal_errors(mesh, binding, a, 1);
+    // The 12 five-neighbour vertices are irregular: their frames come from fans, and by their
+    // five-fold symmetry the fan normal is the analytic one, so they map exactly (to rounding).
+    float irregular = 0.0f;
+    for (std::size_t v = 0; v < 12; ++v)
+        irregular = std::max(irregular, errors[v]);
+    EXPECT_LT(irregular, 0.02f);
+    // The six-neighbour ones use the stencil: its chords are nearly but not exactly tangent to
+    // the sphere, so the rest normal leans a little off the stencil's and the frame follows it
+    // to within that lean's share of the distortion.
+    const Percentiles all = percentiles(errors);
+    std::printf(
+        "icosphere: normal vs cof(A)·n: five-neighbour vertices max %.5f°; all %zu: "
+        "median %.3f°, 99%% %.3f°, max %.3f°\n",
+        double(irregular), all.count, double(all.median), double(all.p99), double(all.max));
+    EXPECT_LT(all.median, 0.3f);
+    EXPECT_LT(all.max, 1.5f);
+    // Any thread count gives the same bits with fan and stencil blocks mixed.
+    const std::vector<float> controls = affine_controls(binding, a, {});
+    const Frame one = run(binding, controls, 1), three = run(binding, controls, 3);
+    EXPECT_EQ(one.normals, three.normals);
+    EXPECT_EQ(one.positions, three.positions);
 }
 
 TEST(DeformJob, BadJobsAreErrors) {

@@ -140,6 +140,10 @@ private:
     std::span<const std::uint32_t> normal_block_slots_;    // #blocks
     std::span<const std::uint32_t> fan_entries_;
     std::span<const float> normal_coordinates_;
+    // Per block: the last vertex its frames read, less its first vertex, or
+    // detail::foreign_reach when it reads a vertex outside its deformer chunk (so the deformer
+    // computes its normals right after those positions, or after all of them).
+    std::span<const std::uint32_t> normal_block_reach_;
 };
 
 /// Precomputes the weights of every mesh vertex in its chain of cages (the rig's cage for its

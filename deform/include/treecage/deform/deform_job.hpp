@@ -15,13 +15,15 @@ namespace treecage {
 /// positions[v] = rest(v) + Σ_k W_vk · controls[k] (see binding.hpp for the controls).
 /// normals[v] = the rest normal carried by the vertex's local surface frame: the frame is built
 /// from its incident triangles (area-weighted normal, edge to its first neighbour made
-/// orthogonal), at rest and deformed, and the rest normal keeps its coordinates in it. Exact at
-/// rest and for rigid motions; keeps authored normals (hard edges, two-sided leaves, UV-seam
-/// copies, analytic tube normals) as they sit relative to the surface. See
-/// docs/cages-and-binding.md for its accuracy against the cofactor of the Jacobian.
+/// orthogonal), or for a regular vertex (one closed fan of an even number of neighbours) from two
+/// chords through it to four of its neighbours, at rest and deformed, and the rest normal keeps
+/// its coordinates in it. Exact at rest and for rigid motions; keeps authored normals (hard
+/// edges, two-sided leaves, UV-seam copies, analytic tube normals) as they sit relative to the
+/// surface. See docs/cages-and-binding.md for its accuracy against the cofactor of the Jacobian.
 ///
-/// Threads own contiguous vertex ranges (OpenMP, static); the result is bit-identical for any
-/// thread count. Positions are complete before normals start (they read neighbours).
+/// Work goes in chunks of 16384 vertices to whichever OpenMP thread is free; in a chunk, a
+/// block's normals follow as soon as the positions they read are done. The result is
+/// bit-identical for any thread count.
 struct DeformJob {
     const Binding* binding = nullptr;  ///< the precomputed weights; not owned
     /// Per-frame input, binding->control_count() × 3 floats: each cage vertex's displacement
