@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <sstream>
 
 #include "treecage/deform/deform_job.hpp"
@@ -116,7 +117,8 @@ void prefer_huge_pages(std::vector<float>& buffer) {
 // Records frames of a timeline into a clip; shared by both bakes.
 Result<BakedClip> record(Timeline& timeline, ClipKind kind, double fps, double start,
                          std::uint64_t frames, const BakeProgressCallback& progress,
-                         Clock::time_point started) {
+                         Clock::time_point started,
+                         const std::function<Status(std::uint64_t, double)>& after_frame = {}) {
     BakedClip clip;
     clip.kind = kind;
     clip.fps = fps;
@@ -138,6 +140,8 @@ Result<BakedClip> record(Timeline& timeline, ClipKind kind, double fps, double s
     for (std::uint64_t f = 0; f < frames; ++f) {
         const double time = start + static_cast<double>(f) / fps;
         if (Status s = timeline.advance_to(time); !s) return s.error();
+        if (after_frame)
+            if (Status s = after_frame(f, time); !s) return s.error();
         const FrameTimings& t = timeline.last_frame_timings();
         clip.timings.sim_seconds += t.sim_seconds;
         clip.timings.deform_seconds += t.deform_seconds;
@@ -239,11 +243,27 @@ Status Timeline::simulate_to(double time) {
     const Clock::time_point started = Clock::now();
     growth_loads(time);
     SpringLoads loads;
-    if (growth_) loads = {drag_scale_, gravity_factor_};
+    if (growth_) loads = {drag_scale_, gravity_factor_, {}};
+    loads.external_force = external_force_;
     Result<std::size_t> steps = simulation_->advance_to(time, *wind_, loads);
     last_timings_ = {};
     last_timings_.sim_seconds = seconds_since(started);
     if (!steps) return steps.error();
+    return ok_status();
+}
+
+Status Timeline::set_external_force(std::span<const float> force) {
+    if (force.empty()) {
+        external_force_.clear();
+        return ok_status();
+    }
+    if (force.size() != controls_.size())
+        return error("timeline: ", force.size(), " external force floats for ",
+                     controls_.size() / 3, " cage vertices");
+    for (std::size_t i = 0; i < force.size(); ++i)
+        if (!std::isfinite(force[i]))
+            return error("timeline: external force on cage vertex ", i / 3, " is not finite");
+    external_force_.assign(force.begin(), force.end());
     return ok_status();
 }
 
@@ -284,7 +304,8 @@ Status Timeline::compute_frame() {
 }
 
 Result<BakedClip> bake_wind_clip(const TreeModel& model, const WindClipSettings& settings,
-                                 const BakeProgressCallback& progress) {
+                                 const BakeProgressCallback& progress,
+                                 CollisionReport* collisions) {
     const Clock::time_point started = Clock::now();
     const char* where = "wind clip";
     if (Status s = check_seconds(where, "duration_seconds", settings.duration_seconds, 0.0,
@@ -321,8 +342,73 @@ Result<BakedClip> bake_wind_clip(const TreeModel& model, const WindClipSettings&
         !s)
         return s.error();
     if (Status s = timeline->simulate_to(settings.warmup_seconds); !s) return s.error();
-    return record(*timeline, ClipKind::wind, settings.fps, settings.warmup_seconds, frames,
-                  progress, started);
+    if (!settings.collisions.enabled)
+        return record(*timeline, ClipKind::wind, settings.fps, settings.warmup_seconds, frames,
+                      progress, started);
+
+    // Collisions: check each frame after its deformation; the response pushes on the next steps.
+    const CollisionSettings& check = settings.collisions;
+    if (!std::isfinite(check.lookahead_frames) || check.lookahead_frames < 0.0f ||
+        check.lookahead_frames > 10.0f)
+        return error(where, ".collisions.lookahead_frames = ", check.lookahead_frames,
+                     " is out of range [0, 10]");
+    CollisionOptions options;
+    options.include_leaves = check.include_leaves;
+    options.ignore_rest_pairs = check.ignore_rest_pairs;
+    options.threads = settings.threads;
+    Result<CollisionDetector> detector = CollisionDetector::create(model, options);
+    if (!detector) return detector.error();
+    std::optional<CollisionResponse> response;
+    if (check.response) {
+        Result<CollisionResponse> made = CollisionResponse::create(
+            timeline->binding(), timeline->spring_model().vertex_stiffness(), check.strength,
+            check.hold_seconds);
+        if (!made) return made.error();
+        response.emplace(std::move(*made));
+    }
+    CollisionReport report(model.branches.size(), check.include_leaves, check.response);
+    report.set_rest_contacts(detector->rest_contacts());
+    FrameCollisions frame, ahead, pushed;
+    const std::size_t floats = timeline->positions().size();
+    std::vector<float> force(check.response ? timeline->controls().size() : 0);
+    // The response's look-ahead: the last frame's positions and the extrapolated mesh.
+    std::vector<float> previous(check.response ? floats : 0), predicted(previous.size());
+    auto after_frame = [&](std::uint64_t f, double time) -> Status {
+        const std::span<const float> positions = timeline->positions();
+        if (Status s = detector->check(positions, frame); !s) return s;
+        if (Status s = report.add_frame(f, time, frame); !s) return s;
+        if (!response) return ok_status();
+        ahead.contacts.clear();
+        if (check.lookahead_frames > 0.0f && f > 0) {
+            for (std::size_t i = 0; i < floats; ++i)
+                predicted[i] = positions[i] + check.lookahead_frames * (positions[i] - previous[i]);
+            if (Status s = detector->check(predicted, ahead); !s) return s;
+        }
+        std::copy(positions.begin(), positions.end(), previous.begin());
+        // Push on the pairs crossing now or about to: the predicted contact where there is one.
+        pushed.contacts.clear();
+        std::size_t i = 0, j = 0;
+        auto key = [](const BranchContact& c) {
+            return std::uint64_t{c.branch_a} << 32 | c.branch_b;
+        };
+        while (i < frame.contacts.size() || j < ahead.contacts.size()) {
+            if (j == ahead.contacts.size() ||
+                (i < frame.contacts.size() && key(frame.contacts[i]) < key(ahead.contacts[j]))) {
+                pushed.contacts.push_back(frame.contacts[i++]);
+            } else {
+                if (i < frame.contacts.size() && key(frame.contacts[i]) == key(ahead.contacts[j]))
+                    ++i;
+                pushed.contacts.push_back(ahead.contacts[j++]);
+            }
+        }
+        if (Status s = response->forces(pushed, 1.0 / settings.fps, force); !s) return s;
+        return timeline->set_external_force(force);
+    };
+    Result<BakedClip> clip =
+        record(*timeline, ClipKind::wind, settings.fps, settings.warmup_seconds, frames, progress,
+               started, after_frame);
+    if (clip && collisions) *collisions = std::move(report);
+    return clip;
 }
 
 Result<BakedClip> bake_growth_clip(const TreeModel& model, const GrowthClipSettings& settings,
@@ -368,6 +454,16 @@ Result<BakedClip> bake_growth_clip(const TreeModel& model, const GrowthClipSetti
         !s)
         return s.error();
     return record(*timeline, ClipKind::growth, settings.fps, 0.0, frames, progress, started);
+}
+
+Result<Binding> build_wind_clip_binding(const TreeModel& model, const WindClipSettings& settings) {
+    // As Timeline::create() builds it for a wind timeline.
+    Result<CageRig> rig = build_cage_rig(model, settings.rig);
+    if (!rig) return rig.error();
+    BindOptions bind;
+    bind.global_weight = settings.global_weight;
+    bind.threads = settings.threads;
+    return build_binding(model.mesh, *rig, bind);
 }
 
 }  // namespace treecage

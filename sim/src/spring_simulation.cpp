@@ -122,6 +122,14 @@ Result<std::size_t> SpringSimulation::advance_to(double target_time, const WindF
     if (!loads.gravity_factor.empty() && loads.gravity_factor.size() != cages)
         return Error{"springs: " + std::to_string(loads.gravity_factor.size()) +
                      " gravity factors for " + std::to_string(cages) + " cages"};
+    if (!loads.external_force.empty() && loads.external_force.size() != 3 * model_->vertex_count())
+        return Error{"springs: " + std::to_string(loads.external_force.size()) +
+                     " external force floats for " + std::to_string(model_->vertex_count()) +
+                     " cage vertices"};
+    for (std::size_t i = 0; i < loads.external_force.size(); ++i)
+        if (!std::isfinite(loads.external_force[i]))
+            return Error{"springs: external force on cage vertex " + std::to_string(i / 3) +
+                         " is not finite"};
     for (std::size_t c = 0; c < loads.drag_scale.size(); ++c)
         if (!std::isfinite(loads.drag_scale[c]) || loads.drag_scale[c] < 0.0f)
             return Error{"springs: drag scale of cage " + std::to_string(c) + " is " +
@@ -292,7 +300,10 @@ void SpringSimulation::force_cage(std::size_t c, std::uint64_t step, const WindF
         const float leaf = 0.5f * rho * drag_scale * m.leaf_drag_area_[v] * folding * speed;
         const glm::vec3 bark_force = bark * across;
         const glm::vec3 leaf_force = leaf * relative;
-        store3(force_.data() + 3 * v, bark_force + leaf_force + m.weight_[v] * gravity_across);
+        const glm::vec3 external =
+            loads.external_force.empty() ? glm::vec3(0.0f) : load3(&loads.external_force[3 * v]);
+        store3(force_.data() + 3 * v,
+               bark_force + leaf_force + m.weight_[v] * gravity_across + external);
         // |∂F/∂v| ≤ ρ·C_d·A·|v_rel|: the linearised drag damping, taken implicitly.
         air_damping_[v] = 2.0f * (bark + leaf) / mass;
     }

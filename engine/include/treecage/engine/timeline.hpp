@@ -13,6 +13,7 @@
 #include "treecage/deform/binding.hpp"
 #include "treecage/deform/cage_rig.hpp"
 #include "treecage/engine/baked_clip.hpp"
+#include "treecage/engine/collisions.hpp"
 #include "treecage/model/result.hpp"
 #include "treecage/model/tree_model.hpp"
 #include "treecage/sim/growth.hpp"
@@ -61,6 +62,10 @@ public:
     Status advance_to(double time);
     /// Steps the simulation only (no frame output), e.g. a warm-up. Allocates nothing.
     Status simulate_to(double time);
+    /// An external force on the cage vertices for the following steps (#K×3 [N], e.g. the
+    /// collision response), held until set again; empty = none. Errors: a wrong size, a
+    /// non-finite value. Allocates only the first time.
+    Status set_external_force(std::span<const float> force);
     /// The time the last advance_to() / simulate_to() reached [s] (0 after create()).
     double time() const;
 
@@ -98,6 +103,7 @@ private:
     std::vector<float> growth_transforms_, growth_normal_transforms_;
     FrameTimings last_timings_;
     double setup_seconds_ = 0.0;
+    std::vector<float> external_force_;  // #K×3 or empty (set_external_force)
 };
 
 /// Called after every baked frame (the CLI draws a progress bar with it).
@@ -124,6 +130,8 @@ struct WindClipSettings {
     /// The largest clip (in bytes of arrays) a bake may allocate; larger requests are an error,
     /// and so is a clip larger than half the machine's physical memory.
     std::uint64_t max_clip_bytes = std::uint64_t{4} << 30;
+    /// Collision check (and optional response) on every frame; see bake_wind_clip().
+    CollisionSettings collisions;
 };
 
 /// A clip from the seedling to the full tree, with wind over it if you like.
@@ -143,14 +151,22 @@ struct GrowthClipSettings {
 
 /// Bakes a wind clip: frame f at warmup + f/fps. Errors name the parameter (fps ≤ 0, NaN,
 /// durations over 24 h, a clip larger than max_clip_bytes, bad wind or spring settings) or say
-/// what in the tree is wrong. `progress` may be empty.
+/// what in the tree is wrong. `progress` may be empty. With settings.collisions.enabled every
+/// frame is checked (CollisionDetector) and, if `collisions` is not null, the clip's report is
+/// written there; with collisions.response the contacts push back on the next frames' steps.
 Result<BakedClip> bake_wind_clip(const TreeModel& model, const WindClipSettings& settings,
-                                 const BakeProgressCallback& progress = {});
+                                 const BakeProgressCallback& progress = {},
+                                 CollisionReport* collisions = nullptr);
 
 /// Bakes a growth clip: frame f at f/fps, from the trunk stub at t = 0 to the full tree at
 /// growth_seconds and on to growth_seconds + settle_seconds (the last frame). Errors as
 /// bake_wind_clip().
 Result<BakedClip> bake_growth_clip(const TreeModel& model, const GrowthClipSettings& settings,
                                    const BakeProgressCallback& progress = {});
+
+/// The binding bake_wind_clip() deforms with, rebuilt from the same settings (rig, global
+/// weight, threads): the clip's positions are rest + W·controls with this binding's weights W.
+/// The glTF export's cage encoding uses it. Errors as bake_wind_clip()'s set-up.
+Result<Binding> build_wind_clip_binding(const TreeModel& model, const WindClipSettings& settings);
 
 }  // namespace treecage

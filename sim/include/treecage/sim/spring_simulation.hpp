@@ -34,6 +34,10 @@ struct SpringLoads {
     /// Per cage, the gravity load across its axis in units of its weight, on top of the rest
     /// pose (which already is the full-grown tree's equilibrium); empty = 0 everywhere.
     std::span<const float> gravity_factor;
+    /// Per cage vertex, an external force on top of wind, springs and gravity (e.g. the
+    /// collision response), #K×3 [N], held constant over the advance; empty = none. A clamped
+    /// base-ring vertex ignores it.
+    std::span<const float> external_force;
 };
 
 /// Spring state and integrator for one tree. Not thread-safe; run one per tree (they may share

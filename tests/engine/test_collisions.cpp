@@ -1,0 +1,458 @@
+// Collision diagnostics: crossing tubes are found as the right pair and near misses are not,
+// junctions are not collisions, a cage edit that pushes one branch through another is found;
+// a storm on a dense preset collides and a breeze does not; the response removes most
+// collisions without changing the motion much; the JSON report parses back; bad input is an
+// error or an empty report, never a crash.
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <vector>
+
+#include <glm/geometric.hpp>
+#include <nlohmann/json.hpp>
+
+#include "test_support.hpp"
+#include "treecage/deform/cage_rig.hpp"
+#include "treecage/deform/deform_job.hpp"
+#include "treecage/engine/collisions.hpp"
+#include "treecage/engine/generator.hpp"
+#include "treecage/engine/timeline.hpp"
+
+namespace treecage {
+namespace {
+
+using test::add_tube_branch;
+
+std::vector<float> flat_positions(const Mesh& mesh) {
+    std::vector<float> out;
+    out.reserve(3 * mesh.vertex_count());
+    for (const glm::vec3& p : mesh.positions)
+        out.insert(out.end(), {p.x, p.y, p.z});
+    return out;
+}
+
+FrameCollisions check_rest(const TreeModel& model, const CollisionOptions& options = {}) {
+    Result<CollisionDetector> detector = CollisionDetector::create(model, options);
+    EXPECT_TRUE(detector) << (detector ? "" : detector.error().message);
+    FrameCollisions frame;
+    if (!detector) return frame;
+    const Status s = detector->check(flat_positions(model.mesh), frame);
+    EXPECT_TRUE(s) << (s ? "" : s.error().message);
+    return frame;
+}
+
+// A vertical trunk (radius 0.2) with two horizontal-ish limbs of radius 0.05 from its axis.
+TreeModel trunk_with_two_limbs(glm::vec3 a_base, glm::vec3 a_tip, glm::vec3 b_base, glm::vec3 b_tip,
+                               int sides = 16) {
+    TreeModel model;
+    add_tube_branch(model, {0, 0, 0}, {0, 3, 0}, 0.2f, 0.2f, Branch::no_parent, 0.0f, sides, 7);
+    add_tube_branch(model, a_base, a_tip, 0.05f, 0.05f, 0, a_base.y / 3.0f, sides, 9);
+    add_tube_branch(model, b_base, b_tip, 0.05f, 0.05f, 0, b_base.y / 3.0f, sides, 9);
+    return model;
+}
+
+TEST(Collisions, CrossingTubesAreFoundAsTheirPair) {
+    // Limb 1 runs along +x at y = 1; limb 2 falls from y = 1.5 to 0.5: they cross at (1, 1, 0).
+    const TreeModel model = trunk_with_two_limbs({0, 1, 0}, {2, 1, 0}, {0, 1.5f, 0}, {2, 0.5f, 0});
+    const FrameCollisions frame = check_rest(model);
+    ASSERT_EQ(frame.contacts.size(), 1u);
+    const BranchContact& c = frame.contacts[0];
+    EXPECT_EQ(c.branch_a, 1u);
+    EXPECT_EQ(c.branch_b, 2u);
+    EXPECT_LT(glm::length(c.point - glm::vec3(1, 1, 0)), 0.1f);
+    // The axes intersect: each tube is sunk its full width into the other, at most r_a + r_b.
+    EXPECT_GT(c.depth, 0.02f);
+    EXPECT_LE(c.depth, 0.1f + 1e-4f);
+    EXPECT_GT(c.crossings, 4u);
+    EXPECT_NEAR(glm::length(c.normal), 1.0f, 1e-4f);
+    EXPECT_EQ(model.mesh.branch_ids[c.vertex_a], 1u);
+    EXPECT_EQ(model.mesh.branch_ids[c.vertex_b], 2u);
+    EXPECT_FALSE(frame.truncated);
+    EXPECT_GT(frame.rays, 0u);
+}
+
+TEST(Collisions, TubesOneMillimetreApartAreNotFound) {
+    // Parallel limbs whose surfaces are 1 mm apart (axes 2·0.05 + 0.001 apart).
+    const TreeModel model =
+        trunk_with_two_limbs({0, 1, 0}, {2, 1, 0}, {0, 1, 0.101f}, {2, 1, 0.101f});
+    EXPECT_TRUE(check_rest(model).contacts.empty());
+    // The same limbs 2 mm closer than touching do cross.
+    const TreeModel closer =
+        trunk_with_two_limbs({0, 1, 0}, {2, 1, 0}, {0, 1, 0.098f}, {2, 1, 0.098f});
+    const FrameCollisions frame = check_rest(closer);
+    ASSERT_EQ(frame.contacts.size(), 1u);
+    EXPECT_EQ(frame.contacts[0].branch_a, 1u);
+    EXPECT_EQ(frame.contacts[0].branch_b, 2u);
+    EXPECT_LE(frame.contacts[0].depth, 0.01f);
+}
+
+TEST(Collisions, AChildOnItsParentIsNotACollision) {
+    const TreeModel tree = test::small_tree();  // limbs start inside the trunk, a twig in a limb
+    EXPECT_TRUE(check_rest(tree).contacts.empty());
+    // Without the junction zone the same tree reports exactly its three junctions.
+    CollisionOptions no_junction;
+    no_junction.junction_scale = 0.0f;
+    const FrameCollisions frame = check_rest(tree, no_junction);
+    ASSERT_EQ(frame.contacts.size(), 3u);
+    for (const BranchContact& c : frame.contacts)
+        EXPECT_EQ(tree.branches[c.branch_b].parent, static_cast<std::int32_t>(c.branch_a));
+}
+
+TEST(Collisions, PairsCrossingAtRestAreTheModelsAndCanBeLeftOut) {
+    for (const char* name : {"apple", "birch"}) {
+        Result<TreeParameters> parameters = preset_parameters(name);
+        ASSERT_TRUE(parameters);
+        GenerateOptions options;
+        options.detail = 0.25f;
+        options.leaves = false;
+        Result<TreeModel> tree = generate_tree(*parameters, options);
+        ASSERT_TRUE(tree);
+        // The generator's trees do have a few branches through others at rest.
+        const FrameCollisions plain = check_rest(*tree);
+        CollisionOptions ignore;
+        ignore.ignore_rest_pairs = true;
+        Result<CollisionDetector> detector = CollisionDetector::create(*tree, ignore);
+        ASSERT_TRUE(detector);
+        const std::span<const BranchContact> rest = detector->rest_contacts();
+        ASSERT_EQ(rest.size(), plain.contacts.size()) << name;
+        for (std::size_t i = 0; i < rest.size(); ++i) {
+            EXPECT_EQ(rest[i].branch_a, plain.contacts[i].branch_a);
+            EXPECT_EQ(rest[i].branch_b, plain.contacts[i].branch_b);
+            EXPECT_LT(rest[i].branch_a, rest[i].branch_b);
+        }
+        FrameCollisions frame;
+        ASSERT_TRUE(detector->check(flat_positions(tree->mesh), frame));
+        EXPECT_TRUE(frame.contacts.empty()) << name;
+        EXPECT_GT(frame.rays, 0u);
+        std::printf("%s: %zu branches, %zu pairs cross at rest\n", name, tree->branches.size(),
+                    rest.size());
+    }
+}
+
+TEST(Collisions, TheResultDoesNotDependOnTheThreadCount) {
+    Result<TreeParameters> parameters = preset_parameters("birch");
+    ASSERT_TRUE(parameters);
+    GenerateOptions generate;
+    generate.detail = 0.25f;
+    Result<TreeModel> tree = generate_tree(*parameters, generate);  // with leaves
+    ASSERT_TRUE(tree);
+    CollisionOptions one, two;
+    one.threads = 1;
+    two.threads = 2;
+    one.include_leaves = two.include_leaves = true;
+    const FrameCollisions a = check_rest(*tree, one), b = check_rest(*tree, two);
+    ASSERT_FALSE(a.contacts.empty());
+    ASSERT_EQ(a.contacts.size(), b.contacts.size());
+    EXPECT_EQ(a.crossings, b.crossings);
+    for (std::size_t i = 0; i < a.contacts.size(); ++i) {
+        const BranchContact &x = a.contacts[i], &y = b.contacts[i];
+        EXPECT_EQ(x.branch_a, y.branch_a);
+        EXPECT_EQ(x.branch_b, y.branch_b);
+        EXPECT_EQ(x.point, y.point);  // bit for bit
+        EXPECT_EQ(x.depth, y.depth);
+        EXPECT_EQ(x.normal, y.normal);
+        EXPECT_EQ(x.vertex_a, y.vertex_a);
+    }
+}
+
+// Two parallel limbs 5 cm apart (surface to surface); limb 2's cage is moved toward limb 1.
+FrameCollisions push_through(float push) {
+    const TreeModel model =
+        trunk_with_two_limbs({0, 1, 0}, {2, 1, 0}, {0, 1, 0.15f}, {2, 1, 0.15f}, 12);
+    Result<CageRig> rig = build_cage_rig(model, CageRigOptions{2, 1, 0.05f});
+    EXPECT_TRUE(rig);
+    Result<Binding> binding = build_binding(model.mesh, *rig, BindOptions{});
+    EXPECT_TRUE(binding);
+    std::vector<float> controls(3 * binding->control_count(), 0.0f);
+    for (const BoundCage& cage : binding->cages())
+        if (cage.branch == 2)
+            for (std::uint32_t k = 0; k < cage.vertex_count; ++k)
+                controls[3 * (cage.first_control + k) + 2] = -push;
+    std::vector<float> positions(3 * model.mesh.vertex_count());
+    DeformJob job;
+    job.binding = &*binding;
+    job.controls = controls;
+    job.positions = positions;
+    job.threads = 1;
+    EXPECT_TRUE(job.Run());
+    CollisionOptions options;
+    options.ignore_rest_pairs = true;  // the junctions' rest crossings must not hide the edit
+    Result<CollisionDetector> detector = CollisionDetector::create(model, options);
+    EXPECT_TRUE(detector);
+    EXPECT_TRUE(detector->rest_contacts().empty());
+    FrameCollisions frame;
+    EXPECT_TRUE(detector->check(positions, frame));
+    return frame;
+}
+
+TEST(Collisions, ATubePushedThroughAnotherByACageEditIsFound) {
+    EXPECT_TRUE(push_through(0.0f).contacts.empty());
+    EXPECT_TRUE(push_through(0.03f).contacts.empty());  // still 2 cm apart
+    const FrameCollisions shallow = push_through(0.07f), deep = push_through(0.1f);
+    ASSERT_EQ(shallow.contacts.size(), 1u);
+    ASSERT_EQ(deep.contacts.size(), 1u);
+    EXPECT_EQ(deep.contacts[0].branch_a, 1u);
+    EXPECT_EQ(deep.contacts[0].branch_b, 2u);
+    // Deeper in, deeper estimate; neither beyond the overlap the push made (+ a polygon's slack).
+    EXPECT_GT(deep.contacts[0].depth, shallow.contacts[0].depth);
+    EXPECT_LE(shallow.contacts[0].depth, 0.02f + 0.005f);
+    EXPECT_LE(deep.contacts[0].depth, 0.05f + 0.005f);
+    // Limb 2 came down from +z: the normal that moves limb 1 out of it points to −z.
+    EXPECT_LT(deep.contacts[0].normal.z, -0.5f);
+}
+
+TreeModel dense_tree() {
+    Result<TreeParameters> parameters = preset_parameters("birch");
+    EXPECT_TRUE(parameters);
+    GenerateOptions options;
+    options.detail = 0.25f;
+    options.leaves = false;
+    Result<TreeModel> tree = generate_tree(*parameters, options);
+    EXPECT_TRUE(tree);
+    return std::move(*tree);
+}
+
+WindClipSettings collision_clip(WindSettings wind) {
+    WindClipSettings s;
+    s.duration_seconds = 2.0;
+    s.fps = 15.0;
+    s.warmup_seconds = 1.0;
+    s.wind = wind;
+    s.normals = false;
+    s.seed = 3;
+    s.collisions.enabled = true;
+    return s;
+}
+
+TEST(Collisions, AStormOnBirchCollidesAndABreezeDoesNot) {
+    const TreeModel tree = dense_tree();
+    CollisionReport storm, breeze;
+    Result<BakedClip> a = bake_wind_clip(tree, collision_clip(WindSettings::storm()), {}, &storm);
+    ASSERT_TRUE(a) << a.error().message;
+    Result<BakedClip> b = bake_wind_clip(tree, collision_clip(WindSettings::breeze()), {}, &breeze);
+    ASSERT_TRUE(b) << b.error().message;
+    EXPECT_EQ(storm.frame_count(), a->frame_count);
+    std::printf("storm: %llu of %llu frames collide, %zu pairs; breeze: %llu\n",
+                static_cast<unsigned long long>(storm.frames_with_collisions()),
+                static_cast<unsigned long long>(storm.frame_count()), storm.worst_pairs().size(),
+                static_cast<unsigned long long>(breeze.frames_with_collisions()));
+    EXPECT_GE(storm.frames_with_collisions(), 5u);
+    EXPECT_EQ(breeze.frames_with_collisions(), 0u);
+}
+
+// Two limbs from different heights of the trunk; limb 2 slopes down onto limb 1 and sinks 3 cm
+// into it at the tips; calm air. Returns limb 2's tip height minus limb 1's after `frames`
+// frames at 30 fps.
+float separation_after(int frames, bool respond) {
+    TreeModel model;
+    add_tube_branch(model, {0, 0, 0}, {0, 3, 0}, 0.2f, 0.2f, Branch::no_parent, 0.0f, 16, 7);
+    add_tube_branch(model, {0, 1, 0}, {2, 1, 0}, 0.05f, 0.05f, 0, 1.0f / 3.0f, 16, 9);
+    add_tube_branch(model, {0, 1.5f, 0.0f}, {2, 1.07f, 0.0f}, 0.05f, 0.05f, 0, 0.5f, 16, 9);
+    TimelineSettings settings;
+    settings.wind = WindSettings::calm();
+    settings.rig = CageRigOptions{2, 1, 0.05f};
+    settings.threads = 1;
+    Result<Timeline> timeline = Timeline::create(model, settings);
+    EXPECT_TRUE(timeline);
+    Result<CollisionDetector> detector = CollisionDetector::create(model);
+    EXPECT_TRUE(detector);
+    Result<CollisionResponse> response = CollisionResponse::create(
+        timeline->binding(), timeline->spring_model().vertex_stiffness(), 3.0f, 0.5f);
+    EXPECT_TRUE(response);
+    std::vector<float> force(timeline->controls().size());
+    FrameCollisions frame;
+    for (int f = 0; f < frames; ++f) {
+        EXPECT_TRUE(timeline->advance_to(f / 30.0));
+        EXPECT_TRUE(detector->check(timeline->positions(), frame));
+        if (f == 0) {
+            EXPECT_EQ(frame.contacts.size(), 1u);
+        }
+        if (!respond) continue;
+        EXPECT_TRUE(response->forces(frame, 1.0 / 30.0, force));
+        EXPECT_TRUE(timeline->set_external_force(force));
+    }
+    // The tip ring of each limb (ring 8 of 9).
+    auto height = [&](std::uint32_t first) {
+        float sum = 0.0f;
+        for (std::uint32_t k = 0; k < 16; ++k)
+            sum += timeline->positions()[3 * (first + 8 * 16 + k) + 1];
+        return sum / 16.0f;
+    };
+    const std::uint32_t limb1 = 7 * 16 + 2, limb2 = limb1 + 9 * 16 + 2;
+    return height(limb2) - height(limb1);
+}
+
+TEST(Collisions, TheResponsePushesCrossingBranchesApart) {
+    const float before = separation_after(1, false);
+    const float still = separation_after(6, false);
+    const float pushed = separation_after(6, true);
+    // Calm air: without the response nothing moves; with it the limbs move apart.
+    EXPECT_NEAR(still, before, 1e-4f);
+    EXPECT_GT(pushed, before + 0.005f) << "before " << before << ", pushed " << pushed;
+}
+
+TEST(Collisions, TheReportParsesBack) {
+    const TreeModel model = trunk_with_two_limbs({0, 1, 0}, {2, 1, 0}, {0, 1.5f, 0}, {2, 0.5f, 0});
+    const FrameCollisions crossing = check_rest(model);
+    ASSERT_EQ(crossing.contacts.size(), 1u);
+    CollisionReport report(model.branches.size(), false, false);
+    ASSERT_TRUE(report.add_frame(0, 0.0, FrameCollisions{}));
+    ASSERT_TRUE(report.add_frame(1, 0.5, crossing));
+    ASSERT_TRUE(report.add_frame(2, 1.0, FrameCollisions{}));
+    FrameCollisions deeper = crossing;
+    deeper.contacts[0].depth *= 2.0f;
+    ASSERT_TRUE(report.add_frame(3, 1.5, deeper));
+    EXPECT_FALSE(report.add_frame(3, 2.0, crossing));  // out of order
+
+    test::ScratchDir dir("collisions_report");
+    const std::string path = dir.file("report.json");
+    ASSERT_TRUE(write_collision_report(report, path));
+    std::ifstream in(path);
+    const nlohmann::json json = nlohmann::json::parse(in);
+    EXPECT_EQ(json["format"], "treecage-collisions");
+    EXPECT_EQ(json["version"], 1);
+    EXPECT_EQ(json["branch_count"], 3);
+    EXPECT_EQ(json["frame_count"], 4);
+    EXPECT_EQ(json["frames_with_collisions"], 2);
+    ASSERT_EQ(json["pairs"].size(), 1u);
+    const nlohmann::json& pair = json["pairs"][0];
+    EXPECT_EQ(pair["branch_a"], 1);
+    EXPECT_EQ(pair["branch_b"], 2);
+    EXPECT_EQ(pair["first_frame"], 1);
+    EXPECT_DOUBLE_EQ(pair["first_time"].get<double>(), 0.5);
+    EXPECT_EQ(pair["frames"], 2);
+    EXPECT_EQ(pair["max_depth_frame"], 3);
+    EXPECT_FLOAT_EQ(pair["max_depth"].get<float>(), deeper.contacts[0].depth);
+    ASSERT_EQ(json["frames"].size(), 2u);
+    EXPECT_EQ(json["frames"][1]["frame"], 3);
+    const nlohmann::json& contact = json["frames"][0]["contacts"][0];
+    EXPECT_FLOAT_EQ(contact["point"][0].get<float>(), crossing.contacts[0].point.x);
+    EXPECT_FLOAT_EQ(contact["depth"].get<float>(), crossing.contacts[0].depth);
+    EXPECT_EQ(contact["crossings"], crossing.contacts[0].crossings);
+
+    // A missing folder: an error naming the path, no file.
+    const std::string missing = dir.file("no/such/folder/report.json");
+    const Status bad = write_collision_report(report, missing);
+    ASSERT_FALSE(bad);
+    EXPECT_NE(bad.error().message.find("no/such/folder"), std::string::npos);
+}
+
+TEST(Collisions, BadInputIsAnErrorOrAnEmptyReport) {
+    // A clip with no frames: an empty report that still writes and parses.
+    const CollisionReport empty(1, false, false);
+    EXPECT_EQ(empty.frame_count(), 0u);
+    EXPECT_TRUE(empty.worst_pairs().empty());
+    const nlohmann::json json = nlohmann::json::parse(collision_report_json(empty));
+    EXPECT_EQ(json["frame_count"], 0);
+    EXPECT_TRUE(json["pairs"].empty());
+
+    // A tree with one branch: nothing to collide with.
+    TreeModel single;
+    add_tube_branch(single, {0, 0, 0}, {0, 2, 0}, 0.1f, 0.05f, Branch::no_parent, 0.0f);
+    EXPECT_TRUE(check_rest(single).contacts.empty());
+
+    const TreeModel model = trunk_with_two_limbs({0, 1, 0}, {2, 1, 0}, {0, 1.5f, 0}, {2, 0.5f, 0});
+    Result<CollisionDetector> detector = CollisionDetector::create(model);
+    ASSERT_TRUE(detector);
+    FrameCollisions frame;
+    std::vector<float> positions = flat_positions(model.mesh);
+    positions[3 * 17 + 1] = std::numeric_limits<float>::quiet_NaN();
+    const Status nan = detector->check(positions, frame);
+    ASSERT_FALSE(nan);
+    EXPECT_NE(nan.error().message.find("vertex 17"), std::string::npos) << nan.error().message;
+    EXPECT_TRUE(frame.contacts.empty());
+    positions.pop_back();
+    EXPECT_FALSE(detector->check(positions, frame));
+    // The detector still works after refusing bad frames.
+    ASSERT_TRUE(detector->check(flat_positions(model.mesh), frame));
+    EXPECT_EQ(frame.contacts.size(), 1u);
+
+    CollisionOptions bad;
+    bad.junction_scale = std::numeric_limits<float>::quiet_NaN();
+    EXPECT_FALSE(CollisionDetector::create(model, bad));
+    TreeModel broken = model;
+    broken.mesh.indices.push_back(9999);
+    EXPECT_FALSE(CollisionDetector::create(broken));
+
+    // A bake with a bad collision setting names it.
+    WindClipSettings clip;
+    clip.duration_seconds = 0.1;
+    clip.threads = 1;
+    clip.collisions.enabled = true;
+    clip.collisions.response = true;
+    clip.collisions.lookahead_frames = -1.0f;
+    Result<BakedClip> baked = bake_wind_clip(model, clip);
+    ASSERT_FALSE(baked);
+    EXPECT_NE(baked.error().message.find("lookahead_frames"), std::string::npos);
+    clip.collisions.lookahead_frames = 2.0f;
+    clip.collisions.strength = std::numeric_limits<float>::infinity();
+    EXPECT_FALSE(bake_wind_clip(model, clip));
+
+    // More crossings than kept: counted, flagged, never past the buffer.
+    CollisionOptions tiny;
+    tiny.max_crossings = 2;
+    Result<CollisionDetector> small = CollisionDetector::create(model, tiny);
+    ASSERT_TRUE(small);
+    ASSERT_TRUE(small->check(flat_positions(model.mesh), frame));
+    EXPECT_TRUE(frame.truncated);
+    EXPECT_GT(frame.crossings, 2u);
+    ASSERT_EQ(frame.contacts.size(), 1u);
+    EXPECT_EQ(frame.contacts[0].crossings, 2u);
+}
+
+TEST(Collisions, ContactsBecomeForcesOnTheControlsThatMoveTheVertices) {
+    const TreeModel model = trunk_with_two_limbs({0, 1, 0}, {2, 1, 0}, {0, 1.5f, 0}, {2, 0.5f, 0});
+    Result<CageRig> rig = build_cage_rig(model, CageRigOptions{2, 1, 0.05f});
+    ASSERT_TRUE(rig);
+    Result<Binding> binding = build_binding(model.mesh, *rig, BindOptions{});
+    ASSERT_TRUE(binding);
+    const std::size_t controls = binding->control_count();
+    std::vector<float> stiffness(controls, 100.0f);
+    Result<CollisionResponse> response = CollisionResponse::create(*binding, stiffness, 2.0f, 0.5f);
+    ASSERT_TRUE(response);
+    FrameCollisions frame;
+    BranchContact c;
+    c.branch_a = 1;
+    c.branch_b = 2;
+    c.depth = 0.01f;
+    c.normal = {0, 0, 1};
+    c.vertex_a = 20;  // limb 1's ring vertices
+    c.vertex_b = static_cast<std::uint32_t>(model.mesh.vertex_count() - 30);
+    frame.contacts.push_back(c);
+    std::vector<float> force(3 * controls);
+    ASSERT_TRUE(response->forces(frame, 0.1, force));
+    // Each control that moves vertex a gets w_k · stiffness · strength · depth along the normal
+    // (vertex b's controls are other cages' but the trunk's, shared, get both pushes).
+    std::vector<std::uint32_t> ids(binding->max_weights_per_vertex());
+    std::vector<float> weights(binding->max_weights_per_vertex());
+    std::vector<std::uint32_t> ids_b(binding->max_weights_per_vertex());
+    std::vector<float> weights_b(binding->max_weights_per_vertex());
+    const std::size_t n = binding->vertex_weights(c.vertex_a, ids, weights);
+    const std::size_t nb = binding->vertex_weights(c.vertex_b, ids_b, weights_b);
+    std::vector<double> expected(controls, 0.0);
+    for (std::size_t j = 0; j < n; ++j)
+        expected[ids[j]] += 100.0 * weights[j] * 2.0 * 0.01;
+    for (std::size_t j = 0; j < nb; ++j)
+        expected[ids_b[j]] -= 100.0 * weights_b[j] * 2.0 * 0.01;
+    for (std::size_t k = 0; k < controls; ++k) {
+        EXPECT_NEAR(force[3 * k + 2], expected[k], 1e-5);
+        EXPECT_EQ(force[3 * k], 0.0f);
+    }
+    ASSERT_GT(n, 0u);
+    // Without contacts the force fades with the hold time.
+    const float before = force[3 * ids[0] + 2];
+    ASSERT_TRUE(response->forces(FrameCollisions{}, 0.5, force));
+    EXPECT_NEAR(force[3 * ids[0] + 2], before * std::exp(-1.0f), 1e-5f * std::abs(before) + 1e-9f);
+    // Bad input.
+    std::vector<float> short_force(3);
+    EXPECT_FALSE(response->forces(frame, 0.1, short_force));
+    frame.contacts[0].vertex_a = 1u << 30;
+    EXPECT_FALSE(response->forces(frame, 0.1, force));
+    EXPECT_FALSE(CollisionResponse::create(*binding, stiffness, -1.0f));
+}
+
+}  // namespace
+}  // namespace treecage
