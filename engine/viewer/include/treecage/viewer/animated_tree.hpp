@@ -1,0 +1,93 @@
+#pragma once
+// A tree that plays: the timeline (rig, binding, springs) driven to any time, with a wind that
+// can be changed while it runs and cage edits (the paper's interactive mode) on top. What the
+// viewer, `treecage render` and the demos share; no GL here (TreeRenderer draws it).
+//
+// Wind clips: the springs are stepped here with the current WindField, so changing the wind
+// keeps the running state (the branches carry on from where they are). Frame controls are the
+// springs' controls plus the edits' controls (the deformer is linear in them). Growth clips go
+// through Timeline::advance_to (its growth maps need the CPU deformer); changing their wind or
+// w rebuilds the timeline and re-simulates to the current time. Edits apply to wind clips.
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include <glm/vec3.hpp>
+
+#include "treecage/deform/cage_carrier.hpp"
+#include "treecage/engine/cage_edits.hpp"
+#include "treecage/engine/timeline.hpp"
+#include "treecage/model/result.hpp"
+#include "treecage/model/tree_model.hpp"
+
+namespace treecage {
+
+/// A rigged tree with its simulation and edits. Move-only.
+class AnimatedTree {
+public:
+    /// Builds the timeline for `model` (kept inside). Errors: those of Timeline::create.
+    static Result<AnimatedTree> create(TreeModel model, const TimelineSettings& settings);
+
+    AnimatedTree(AnimatedTree&&) noexcept;
+    AnimatedTree& operator=(AnimatedTree&&) noexcept;
+    ~AnimatedTree();
+
+    /// Simulates to `time` [s] (finite, ≥ 0) and computes the frame. Going back in time
+    /// restarts the springs from rest and simulates forward again (cost ∝ time). Allocates
+    /// nothing when going forward.
+    Status advance_to(double time);
+    double time() const;
+
+    /// Replaces the wind (see the file comment). Errors: settings that fail validate().
+    Status set_wind(const WindSettings& wind);
+    /// Rebuilds the binding for another w ∈ [0, 1] and re-simulates to the current time.
+    Status set_global_weight(float w);
+
+    /// The edits, applied in order on top of the simulation (wind clips). Errors: an edit naming
+    /// a cage or vertex the rig does not have.
+    Status set_edits(std::vector<CageEdit> edits);
+    const std::vector<CageEdit>& edits() const { return edits_; }
+    /// Moves the vertices of one cage by `delta` [m, world frame]: merged into the last edit if
+    /// that one moved the same vertices, else a new edit. Errors as set_edits.
+    Status drag(std::uint32_t cage, std::span<const std::uint32_t> vertices, glm::vec3 delta);
+
+    /// True for a wind clip: the frame is `controls()` for GPU deformation. False for a growth
+    /// clip: the frame is `cpu_positions()` (the growth maps are applied on the CPU).
+    bool gpu_deformable() const;
+    /// This frame's deformer controls, #K×3 (springs + edits).
+    std::span<const float> controls() const { return controls_; }
+    /// This frame's absolute cage vertex positions, #K×3 (the rig's flat layout).
+    std::span<const float> cage_positions() const { return cage_positions_; }
+    /// This frame's mesh positions from the CPU deformer (#V×3), computed on first use after a
+    /// change (wind clips: a DeformJob over controls(); growth clips: the timeline's).
+    std::span<const float> cpu_positions();
+
+    const TreeModel& model() const { return *model_; }
+    const Timeline& timeline() const { return *timeline_; }
+    const TimelineSettings& settings() const { return settings_; }
+    /// Vertical extent of the full-grown tree [m].
+    float height() const { return height_; }
+
+private:
+    AnimatedTree() = default;
+    Status rebuild();
+    Status recompute_edit_controls();
+    void compute_frame();
+
+    std::unique_ptr<TreeModel> model_;
+    TimelineSettings settings_;
+    std::unique_ptr<Timeline> timeline_;
+    std::unique_ptr<WindField> wind_;
+    std::unique_ptr<CageCarrier> carrier_;
+    std::vector<CageEdit> edits_;
+    std::vector<float> controls_, cage_positions_, positions_;
+    std::vector<float> edit_offsets_, edit_controls_, edit_scratch_;
+    bool positions_current_ = false;
+    float height_ = 0.0f;
+};
+
+}  // namespace treecage

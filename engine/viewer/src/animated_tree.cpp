@@ -1,0 +1,172 @@
+#include "treecage/viewer/animated_tree.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+#include <utility>
+
+#include "treecage/deform/deform_job.hpp"
+
+namespace treecage {
+
+AnimatedTree::AnimatedTree(AnimatedTree&&) noexcept = default;
+AnimatedTree& AnimatedTree::operator=(AnimatedTree&&) noexcept = default;
+AnimatedTree::~AnimatedTree() = default;
+
+Result<AnimatedTree> AnimatedTree::create(TreeModel model, const TimelineSettings& settings) {
+    AnimatedTree tree;
+    tree.model_ = std::make_unique<TreeModel>(std::move(model));
+    tree.settings_ = settings;
+    tree.height_ = tree_height(*tree.model_);
+    if (Status built = tree.rebuild(); !built) return built.error();
+    return tree;
+}
+
+Status AnimatedTree::rebuild() {
+    const double resume_time = timeline_ ? timeline_->time() : 0.0;
+    Result<Timeline> timeline = Timeline::create(*model_, settings_);
+    if (!timeline) return timeline.error();
+    Result<WindField> wind = WindField::create(settings_.wind, settings_.seed);
+    if (!wind) return wind.error();
+    timeline_ = std::make_unique<Timeline>(std::move(timeline).value());
+    wind_ = std::make_unique<WindField>(std::move(wind).value());
+    Result<CageCarrier> carrier = CageCarrier::build(timeline_->rig(), timeline_->binding());
+    if (!carrier) return carrier.error();
+    carrier_ = std::make_unique<CageCarrier>(std::move(carrier).value());
+    const std::size_t k3 = 3 * timeline_->binding().control_count();
+    controls_.assign(k3, 0.0f);
+    cage_positions_.assign(k3, 0.0f);
+    edit_offsets_.assign(k3, 0.0f);
+    edit_controls_.assign(k3, 0.0f);
+    edit_scratch_.assign(k3, 0.0f);
+    positions_.assign(3 * model_->mesh.vertex_count(), 0.0f);
+    if (Status edited = recompute_edit_controls(); !edited) return edited;
+    if (resume_time > 0.0) return advance_to(resume_time);
+    compute_frame();
+    return ok_status();
+}
+
+bool AnimatedTree::gpu_deformable() const {
+    return settings_.kind == ClipKind::wind;
+}
+
+double AnimatedTree::time() const {
+    return timeline_->time();
+}
+
+Status AnimatedTree::advance_to(double time) {
+    if (!std::isfinite(time) || time < 0.0)
+        return Error{"time " + std::to_string(time) + " s must be finite and ≥ 0"};
+    if (time < timeline_->time()) timeline_->simulation().reset();
+    if (gpu_deformable()) {
+        Result<std::size_t> steps = timeline_->simulation().advance_to(time, *wind_);
+        if (!steps) return steps.error();
+    } else if (Status advanced = timeline_->advance_to(time); !advanced) {
+        return advanced;
+    }
+    compute_frame();
+    return ok_status();
+}
+
+void AnimatedTree::compute_frame() {
+    if (gpu_deformable()) {
+        timeline_->simulation().write_controls(controls_);
+        for (std::size_t i = 0; i < controls_.size(); ++i)
+            controls_[i] += edit_controls_[i];
+        cage_positions_from_controls(timeline_->binding(), controls_, cage_positions_);
+    } else {
+        std::copy(timeline_->controls().begin(), timeline_->controls().end(), controls_.begin());
+        std::copy(timeline_->cage_positions().begin(), timeline_->cage_positions().end(),
+                  cage_positions_.begin());
+    }
+    positions_current_ = false;
+}
+
+std::span<const float> AnimatedTree::cpu_positions() {
+    if (positions_current_) return positions_;
+    if (gpu_deformable()) {
+        DeformJob job;
+        job.binding = &timeline_->binding();
+        job.controls = controls_;
+        job.positions = positions_;
+        job.threads = settings_.threads;
+        // The job was checked by construction (sizes from the binding, finite controls from
+        // the simulation); a failure here would leave the previous frame's positions.
+        (void)job.Run();
+    } else {
+        std::copy(timeline_->positions().begin(), timeline_->positions().end(), positions_.begin());
+    }
+    positions_current_ = true;
+    return positions_;
+}
+
+Status AnimatedTree::set_wind(const WindSettings& wind) {
+    if (Status valid = wind.validate(); !valid) return valid;
+    Result<WindField> field = WindField::create(wind, settings_.seed);
+    if (!field) return field.error();
+    settings_.wind = wind;
+    if (gpu_deformable()) {
+        *wind_ = std::move(field).value();
+        return ok_status();
+    }
+    return rebuild();
+}
+
+Status AnimatedTree::set_global_weight(float w) {
+    if (!(w >= 0.0f && w <= 1.0f)) return Error{"w = " + std::to_string(w) + " is outside [0, 1]"};
+    settings_.global_weight = w;
+    return rebuild();
+}
+
+Status AnimatedTree::set_edits(std::vector<CageEdit> edits) {
+    const CageRig& rig = timeline_->rig();
+    for (std::size_t e = 0; e < edits.size(); ++e) {
+        const CageEdit& edit = edits[e];
+        if (edit.cage >= rig.cages.size())
+            return Error{"edit " + std::to_string(e) + ": cage " + std::to_string(edit.cage) +
+                         " does not exist (the rig has " + std::to_string(rig.cages.size()) + ")"};
+        if (edit.vertices.empty()) return Error{"edit " + std::to_string(e) + ": no vertices"};
+        for (std::uint32_t v : edit.vertices)
+            if (v >= rig.cages[edit.cage].vertex_count)
+                return Error{"edit " + std::to_string(e) + ": cage " + std::to_string(edit.cage) +
+                             " has no vertex " + std::to_string(v)};
+        if (!std::isfinite(edit.value.x) || !std::isfinite(edit.value.y) ||
+            !std::isfinite(edit.value.z))
+            return Error{"edit " + std::to_string(e) + ": value is not finite"};
+    }
+    edits_ = std::move(edits);
+    if (Status computed = recompute_edit_controls(); !computed) return computed;
+    compute_frame();
+    return ok_status();
+}
+
+Status AnimatedTree::drag(std::uint32_t cage, std::span<const std::uint32_t> vertices,
+                          glm::vec3 delta) {
+    std::vector<CageEdit> edits = edits_;
+    const bool same = !edits.empty() && edits.back().cage == cage &&
+                      edits.back().kind == CageEdit::Kind::offset &&
+                      std::equal(edits.back().vertices.begin(), edits.back().vertices.end(),
+                                 vertices.begin(), vertices.end());
+    if (same) {
+        edits.back().value += delta;
+    } else {
+        CageEdit edit;
+        edit.cage = cage;
+        edit.vertices.assign(vertices.begin(), vertices.end());
+        edit.kind = CageEdit::Kind::offset;
+        edit.value = delta;
+        edits.push_back(std::move(edit));
+    }
+    return set_edits(std::move(edits));
+}
+
+Status AnimatedTree::recompute_edit_controls() {
+    std::fill(edit_offsets_.begin(), edit_offsets_.end(), 0.0f);
+    std::fill(edit_controls_.begin(), edit_controls_.end(), 0.0f);
+    if (edits_.empty()) return ok_status();
+    apply_cage_edits(edits_, *carrier_, edit_offsets_);
+    carrier_->controls(edit_offsets_, edit_scratch_, edit_controls_);
+    return ok_status();
+}
+
+}  // namespace treecage
