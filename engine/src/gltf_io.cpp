@@ -14,6 +14,7 @@
 #include <optional>
 #include <set>
 #include <sstream>
+#include <tuple>
 #include <unordered_map>
 
 #include <glm/common.hpp>
@@ -24,6 +25,7 @@
 #include <glm/matrix.hpp>
 #include <nlohmann/json.hpp>
 
+#include "gltf_writer.hpp"
 #include "treecage/engine/atomic_file.hpp"
 
 namespace treecage {
@@ -120,15 +122,25 @@ json runs_of(const Sequence& sequence, Value value_of) {
     return runs;
 }
 
-// The glTF of `model`, and the asset-level extras to add to its JSON after tinygltf wrote it
-// (tinygltf's Value copies nested objects at every level while writing: far too slow for the
-// hierarchy of a big tree).
-struct BuiltGltf {
-    tinygltf::Model gltf;
-    json extras;  // null: none
-};
+// Writes `size` bytes to `file`'s temporary file; errors name the target.
+Status write_bytes(std::ostream& out, const AtomicFile& file, const void* data, std::size_t size) {
+    out.write(static_cast<const char*>(data), static_cast<std::streamsize>(size));
+    if (!out) return Error{file.target() + ": write failed (disk full?)"};
+    return ok_status();
+}
 
-BuiltGltf build_gltf(const TreeModel& model, const GltfSaveOptions& options) {
+void put_u32(std::ostream& out, std::uint32_t v) {
+    const char bytes[4] = {static_cast<char>(v & 0xffu), static_cast<char>((v >> 8) & 0xffu),
+                           static_cast<char>((v >> 16) & 0xffu),
+                           static_cast<char>((v >> 24) & 0xffu)};
+    out.write(bytes, 4);
+}
+
+}  // namespace
+
+namespace gltf_detail {
+
+TreeDocument build_tree_document(const TreeModel& model, const GltfSaveOptions& options) {
     const Mesh& mesh = model.mesh;
     const std::size_t vertex_count = mesh.vertex_count();
     tinygltf::Model gltf;
@@ -299,39 +311,114 @@ BuiltGltf build_gltf(const TreeModel& model, const GltfSaveOptions& options) {
     return {std::move(gltf), std::move(extras)};
 }
 
-// Rebuilds a GLB with `document` as its JSON chunk and `glb`'s BIN chunk unchanged.
-std::string replace_glb_json(const std::string& glb, const json& document) {
-    auto u32 = [&](std::size_t at) {
-        return read_u32(reinterpret_cast<const unsigned char*>(glb.data() + at));
-    };
-    const std::size_t json_length = u32(12);
-    const std::string bin_chunk = glb.substr(20 + json_length);  // header + data, or empty
-    std::string text = document.dump();
-    while (text.size() % 4 != 0)
-        text += ' ';  // the spec pads the JSON chunk with spaces
-    std::string out;
-    auto put = [&](std::uint32_t v) {
-        for (int k = 0; k < 4; ++k)
-            out += static_cast<char>((v >> (8 * k)) & 0xffu);
-    };
-    out += "glTF";
-    put(2);
-    put(static_cast<std::uint32_t>(12 + 8 + text.size() + bin_chunk.size()));
-    put(static_cast<std::uint32_t>(text.size()));
-    put(0x4E4F534Au);  // JSON
-    out += text;
-    out += bin_chunk;
-    return out;
+int add_zero_view(tinygltf::Model& gltf, std::size_t size, int target) {
+    std::vector<unsigned char>& data = gltf.buffers[0].data;
+    tinygltf::BufferView view;
+    view.buffer = 0;
+    view.byteOffset = static_cast<std::size_t>(padded_size(data.size()));
+    view.byteLength = size;
+    view.target = target;
+    data.resize(view.byteOffset + size, 0);
+    gltf.bufferViews.push_back(view);
+    return static_cast<int>(gltf.bufferViews.size() - 1);
 }
 
-Status write_temporary(const AtomicFile& file, const void* data, std::size_t size) {
-    std::ofstream out(file.temp_path(), std::ios::binary | std::ios::trunc);
-    if (!out) return Error{file.target() + ": cannot write: " + std::strerror(errno)};
-    out.write(static_cast<const char*>(data), static_cast<std::streamsize>(size));
-    out.flush();
-    if (!out) return Error{file.target() + ": write failed (disk full?)"};
+int add_view_accessor(tinygltf::Model& gltf, int view, int component_type, int type,
+                      std::size_t count) {
+    tinygltf::Accessor accessor;
+    accessor.bufferView = view;
+    accessor.componentType = component_type;
+    accessor.type = type;
+    accessor.count = count;
+    gltf.accessors.push_back(accessor);
+    return static_cast<int>(gltf.accessors.size() - 1);
+}
+
+Status check_gltf_extension(const std::string& path) {
+    const std::string extension = lowercase(std::filesystem::path(path).extension().string());
+    if (extension != ".glb" && extension != ".gltf")
+        return Error{path + ": a glTF file must end in .glb (binary) or .gltf (JSON + .bin)"};
     return ok_status();
 }
+
+Result<std::uint64_t> write_document(const std::string& path, TreeDocument& document,
+                                     const std::function<void(json&)>& edit) {
+    if (Status s = check_gltf_extension(path); !s) return s.error();
+    const std::filesystem::path target(path);
+    const bool binary = lowercase(target.extension().string()) == ".glb";
+    // tinygltf writes everything but the buffer (which it would copy, or base64-encode into the
+    // JSON): serialise with the data swapped out, then write the data straight from the model.
+    tinygltf::Model& gltf = document.gltf;
+    std::vector<unsigned char> data;
+    data.swap(gltf.buffers[0].data);
+    std::ostringstream stream;
+    const bool serialised =
+        tinygltf::TinyGLTF().WriteGltfSceneToStream(&gltf, stream, false, false);
+    data.swap(gltf.buffers[0].data);
+    if (!serialised) return Error{path + ": tinygltf could not serialise the model"};
+    json root = json::parse(stream.str(), nullptr, false);
+    if (root.is_discarded() || !root.contains("buffers"))
+        return Error{path + ": tinygltf wrote JSON that does not parse"};
+    const std::vector<unsigned char>& bytes = gltf.buffers[0].data;
+    root["buffers"][0] = json{{"byteLength", bytes.size()}};
+    if (!document.extras.is_null()) root["extras"] = document.extras;
+
+    std::filesystem::path bin_path = target;
+    bin_path.replace_extension(".bin");
+    if (!binary) root["buffers"][0]["uri"] = bin_path.filename().string();
+    if (edit) edit(root);
+
+    if (binary) {
+        std::string json_chunk = root.dump();
+        while (json_chunk.size() % 4 != 0)
+            json_chunk += ' ';  // the spec pads the JSON chunk with spaces
+        const std::uint64_t bin_size = padded_size(bytes.size());
+        const std::uint64_t total = 12 + 8 + json_chunk.size() + 8 + bin_size;
+        if (total > max_glb_bytes)
+            return Error{text(path, ": the glTF binary would be ", total,
+                              " bytes; a .glb holds at most 4 GiB (write fewer frames, or "
+                              "use the cage encoding)")};
+        AtomicFile file(path);
+        {
+            std::ofstream out(file.temp_path(), std::ios::binary | std::ios::trunc);
+            if (!out) return Error{path + ": cannot write: " + std::strerror(errno)};
+            out.write("glTF", 4);
+            put_u32(out, 2);
+            put_u32(out, static_cast<std::uint32_t>(total));
+            put_u32(out, static_cast<std::uint32_t>(json_chunk.size()));
+            put_u32(out, 0x4E4F534Au);  // JSON
+            out.write(json_chunk.data(), static_cast<std::streamsize>(json_chunk.size()));
+            put_u32(out, static_cast<std::uint32_t>(bin_size));
+            put_u32(out, 0x004E4942u);  // BIN
+            if (Status s = write_bytes(out, file, bytes.data(), bytes.size()); !s) return s.error();
+            const char zeros[4] = {0, 0, 0, 0};
+            out.write(zeros, static_cast<std::streamsize>(bin_size - bytes.size()));
+            out.flush();
+            if (!out) return Error{path + ": write failed (disk full?)"};
+        }
+        if (Status s = file.commit(); !s) return s.error();
+        return total;
+    }
+    const std::string json_text = root.dump(1) + "\n";
+    AtomicFile bin_file(bin_path.string());
+    AtomicFile gltf_file(path);
+    for (const auto& [file, data_pointer, size] :
+         {std::tuple{&bin_file, static_cast<const void*>(bytes.data()), bytes.size()},
+          std::tuple{&gltf_file, static_cast<const void*>(json_text.data()), json_text.size()}}) {
+        std::ofstream out(file->temp_path(), std::ios::binary | std::ios::trunc);
+        if (!out) return Error{file->target() + ": cannot write: " + std::strerror(errno)};
+        if (Status s = write_bytes(out, *file, data_pointer, size); !s) return s.error();
+        out.flush();
+        if (!out) return Error{file->target() + ": write failed (disk full?)"};
+    }
+    if (Status s = bin_file.commit(); !s) return s.error();
+    if (Status s = gltf_file.commit(); !s) return s.error();
+    return static_cast<std::uint64_t>(bytes.size() + json_text.size());
+}
+
+}  // namespace gltf_detail
+
+namespace {
 
 // =============================================================================================
 // Reading.
@@ -723,49 +810,15 @@ TreeModel with_mesh(const ImportedMesh& mesh) {
 
 Status save_tree_glb(const TreeModel& model, const std::string& path,
                      const GltfSaveOptions& options) {
-    const std::filesystem::path target(path);
-    const std::string extension = lowercase(target.extension().string());
-    if (extension != ".glb" && extension != ".gltf")
-        return Error{path + ": a glTF file must end in .glb (binary) or .gltf (JSON + .bin)"};
+    if (Status s = gltf_detail::check_gltf_extension(path); !s) return s;
     assert(!model.branches.empty() && !model.mesh.positions.empty());
     if (options.skin && model.branches.size() > 65535)
         return Error{text(path, ": a skin holds at most 65535 joints; the tree has ",
                           model.branches.size(), " branches")};
-    BuiltGltf built = build_gltf(model, options);
-    const tinygltf::Model& gltf = built.gltf;
-    tinygltf::TinyGLTF writer;
-    std::ostringstream stream;
-    if (extension == ".glb") {
-        if (!writer.WriteGltfSceneToStream(&gltf, stream, false, true))
-            return Error{path + ": tinygltf could not serialise the model"};
-        std::string bytes = stream.str();
-        if (!built.extras.is_null()) {
-            const auto json_length =
-                read_u32(reinterpret_cast<const unsigned char*>(bytes.data() + 12));
-            json document = json::parse(bytes.substr(20, json_length));
-            document["extras"] = std::move(built.extras);
-            bytes = replace_glb_json(bytes, document);
-        }
-        AtomicFile file(path);
-        if (Status s = write_temporary(file, bytes.data(), bytes.size()); !s) return s;
-        return file.commit();
-    }
-    // .gltf: tinygltf's stream writer embeds the buffer as a data URI; point it at the .bin.
-    if (!writer.WriteGltfSceneToStream(&gltf, stream, true, false))
-        return Error{path + ": tinygltf could not serialise the model"};
-    json document = json::parse(stream.str());
-    std::filesystem::path bin_path = target;
-    bin_path.replace_extension(".bin");
-    document["buffers"][0]["uri"] = bin_path.filename().string();
-    if (!built.extras.is_null()) document["extras"] = std::move(built.extras);
-    const std::string json_text = document.dump(1) + "\n";
-    AtomicFile bin_file(bin_path.string());
-    AtomicFile gltf_file(path);
-    const std::vector<unsigned char>& data = gltf.buffers[0].data;
-    if (Status s = write_temporary(bin_file, data.data(), data.size()); !s) return s;
-    if (Status s = write_temporary(gltf_file, json_text.data(), json_text.size()); !s) return s;
-    if (Status s = bin_file.commit(); !s) return s;
-    return gltf_file.commit();
+    gltf_detail::TreeDocument document = gltf_detail::build_tree_document(model, options);
+    Result<std::uint64_t> written = gltf_detail::write_document(path, document);
+    if (!written) return written.error();
+    return ok_status();
 }
 
 Result<GltfContents> read_gltf(const std::string& path) {
