@@ -8,10 +8,23 @@ target_compile_options(treecage_compile_options INTERFACE
     -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion
     $<$<BOOL:${TREECAGE_WARNINGS_AS_ERRORS}>:-Werror>
     $<$<BOOL:${TREECAGE_NATIVE}>:-march=native>)
+# Sanitizers (e.g. TREECAGE_SANITIZE=address,undefined): every finding aborts the process
+# (-fno-sanitize-recover=all; ASan halts on its first error anyway), so a test that trips one
+# fails. Run with ASAN_OPTIONS/UBSAN_OPTIONS as .ci/sanitize.sh sets them.
 if(TREECAGE_SANITIZE)
     target_compile_options(treecage_compile_options INTERFACE
         -fsanitize=${TREECAGE_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
     target_link_options(treecage_compile_options INTERFACE -fsanitize=${TREECAGE_SANITIZE})
+endif()
+
+# libFuzzer harnesses (tests/fuzz/, clang only): every treecage target gets the coverage
+# instrumentation the fuzzer steers by; the harnesses themselves link -fsanitize=fuzzer.
+option(TREECAGE_FUZZ "Build the libFuzzer harnesses in tests/fuzz (clang only)" OFF)
+if(TREECAGE_FUZZ)
+    if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+        message(FATAL_ERROR "TREECAGE_FUZZ needs clang (libFuzzer), not ${CMAKE_CXX_COMPILER_ID}")
+    endif()
+    target_compile_options(treecage_compile_options INTERFACE -fsanitize=fuzzer-no-link)
 endif()
 
 # treecage_module(NAME name SOURCES ... DEPS ...) defines library treecage_<name> with the alias

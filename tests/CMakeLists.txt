@@ -9,13 +9,16 @@ target_link_libraries(treecage_test_support PUBLIC treecage::engine GTest::gtest
                       PRIVATE treecage::compile_options)
 
 # One executable per tests/<module>/test_*.cpp, its tests registered with ctest.
-foreach(module model engine deform sim demos)
+foreach(module model engine deform sim demos viewer)
     file(GLOB module_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/test_*.cpp)
     foreach(source ${module_tests})
         get_filename_component(name ${source} NAME_WE)
         add_executable(${name} ${source})
         target_link_libraries(${name} PRIVATE treecage_test_support GTest::gtest_main
                                               treecage::compile_options)
+        if(module STREQUAL "viewer")
+            target_link_libraries(${name} PRIVATE treecage::viewer)
+        endif()
         target_compile_definitions(${name} PRIVATE
             TREECAGE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
             TREECAGE_CLI="$<TARGET_FILE:treecage>")
@@ -24,6 +27,11 @@ foreach(module model engine deform sim demos)
 endforeach()
 
 add_subdirectory(consumer)
+add_subdirectory(gltf_check)  # animated glTF: Khronos validator + three.js (npm fixture)
+
+if(TREECAGE_FUZZ)
+    add_subdirectory(fuzz)  # libFuzzer harnesses, clang only (docs/reliability.md)
+endif()
 
 if(TREECAGE_BUILD_BENCHMARKS)
     add_subdirectory(bench)

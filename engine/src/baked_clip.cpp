@@ -74,7 +74,7 @@ T get_le(const std::array<unsigned char, header_bytes>& header, std::size_t at) 
     }
 }
 
-std::uint32_t byte_swap(std::uint32_t x) {
+[[maybe_unused]] std::uint32_t byte_swap(std::uint32_t x) {
     return ((x & 0xffu) << 24) | ((x & 0xff00u) << 8) | ((x >> 8) & 0xff00u) | (x >> 24);
 }
 

@@ -125,6 +125,8 @@ Result<std::vector<CageEdit>> parse_cage_edits(std::string_view json_text, const
     } catch (const json::parse_error& error) {
         return Error{where + ": not valid JSON at byte " + std::to_string(error.byte) + ": " +
                      error.what()};
+    } catch (const json::out_of_range& error) {  // a number too large for a double: 1e99999
+        return Error{where + ": not valid JSON: " + error.what()};
     }
     if (!document.is_object() || !document.contains("edits") || !document["edits"].is_array())
         return Error{where + ": expected an object with an \"edits\" array (docs/cage-edits.md)"};

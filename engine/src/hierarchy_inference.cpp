@@ -200,8 +200,11 @@ public:
         const glm::vec3 extent = upper_ - lower_;
         const float largest = std::max({extent.x, extent.y, extent.z, 1e-12f});
         cell_ = std::max(lengths[lengths.size() / 2], largest / 64.0f);
-        for (int k = 0; k < 3; ++k)
-            dims_[k] = std::clamp(static_cast<int>(extent[k] / cell_) + 1, 1, 64);
+        for (int k = 0; k < 3; ++k) {
+            // Huge or non-finite extents (radii of 1e38 overflow) get the most cells, not UB.
+            const float cells = extent[k] / cell_;
+            dims_[k] = cells >= 0.0f && cells < 63.0f ? static_cast<int>(cells) + 1 : 64;
+        }
         // Two passes: count the segments per cell, then fill (compressed rows).
         const std::size_t cell_count = static_cast<std::size_t>(dims_[0]) * dims_[1] * dims_[2];
         offsets_.assign(cell_count + 1, 0);
@@ -445,7 +448,10 @@ MeshComponents connected_components(std::span<const glm::vec3> positions,
         const glm::vec3 p = positions[v];
         std::array<std::int64_t, 3> c{};
         for (int k = 0; k < 3; ++k)
-            c[k] = weld_tolerance > 0.0f ? static_cast<std::int64_t>(std::floor(p[k] / cell)) : 0;
+            // Clamped before the conversion: coordinates of 1e36 with a tiny cell overflow int64.
+            c[k] = weld_tolerance > 0.0f ? static_cast<std::int64_t>(std::clamp(
+                                               std::floor(p[k] / cell), -4.0e18f, 4.0e18f))
+                                         : 0;
         if (weld_tolerance > 0.0f) {
             for (std::int64_t dx = -1; dx <= 1; ++dx)
                 for (std::int64_t dy = -1; dy <= 1; ++dy)

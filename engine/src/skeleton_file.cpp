@@ -59,6 +59,8 @@ Result<SkeletonFile> parse_skeleton_file(std::string_view json_text, const std::
         if (const std::size_t colon = what.find(": "); colon != std::string::npos)
             what = what.substr(colon + 2);
         return Error{text(where, ": not valid JSON (at byte ", e.byte, "): ", what)};
+    } catch (const json::out_of_range& e) {  // a number too large for a double: 1e99999
+        return Error{text(where, ": not valid JSON: ", e.what())};
     }
     if (!root.is_object())
         return Error{where + ": a skeleton file is a JSON object with a \"branches\" array"};

@@ -1,8 +1,9 @@
-// The treecage program as a user meets it: exit codes, messages, and no partial
-// output files.
+// The treecage program as a user meets it when things go right: help on every
+// subcommand, a tree written and read back. Every bad input (exit codes,
+// messages, no partial output) is a row of docs/error-paths.md, run by
+// test_error_paths.cpp.
 
 #include <filesystem>
-#include <fstream>
 
 #include <gtest/gtest.h>
 
@@ -22,35 +23,11 @@ bool contains(const std::string& text, const std::string& fragment) {
 }
 
 TEST(Cli, HelpOnEverySubcommand) {
-    for (const char* command : {"", "generate", "info"}) {
+    for (const char* command : {"", "generate", "info", "deform"}) {
         const test::CommandResult result = treecage(std::string(command) + " --help");
         EXPECT_EQ(result.exit_code, 0) << command << "\n" << result.output;
         EXPECT_TRUE(contains(result.output, "Usage")) << result.output;
     }
-}
-
-TEST(Cli, UnknownOptionNamesItAndExitsWith2) {
-    const test::CommandResult result = treecage("generate --out x.glb --frobnicate 3");
-    EXPECT_EQ(result.exit_code, 2) << result.output;
-    EXPECT_TRUE(contains(result.output, "--frobnicate")) << result.output;
-}
-
-TEST(Cli, BadValuesNameTheOptionAndExitWith2) {
-    test::ScratchDir dir("cli-bad-values");
-    const std::string out = dir.file("tree.glb");
-    for (const char* bad :
-         {"--detail nan", "--detail -1", "--detail inf", "--seed banana", "--preset oak"}) {
-        const test::CommandResult result =
-            treecage("generate " + std::string(bad) + " --out " + out);
-        EXPECT_EQ(result.exit_code, 2) << bad << "\n" << result.output;
-        const std::string option = std::string(bad).substr(0, std::string(bad).find(' '));
-        EXPECT_TRUE(contains(result.output, option)) << bad << "\n" << result.output;
-        EXPECT_FALSE(std::filesystem::exists(out)) << bad;
-    }
-}
-
-TEST(Cli, MissingSubcommandIsAUsageError) {
-    EXPECT_EQ(treecage("").exit_code, 2);
 }
 
 TEST(Cli, GenerateWritesATreeThatInfoReadsBack) {
@@ -73,41 +50,6 @@ TEST(Cli, GenerateWritesATreeThatInfoReadsBack) {
     };
     EXPECT_EQ(line(info.output, "branches:"), line(preset.output, "branches:"));
     EXPECT_EQ(line(info.output, "triangles:"), line(preset.output, "triangles:"));
-}
-
-TEST(Cli, UnwritableOutputIsAnErrorNamingThePath) {
-    const test::CommandResult result = treecage("generate --out /nonexistent-dir/tree.glb");
-    EXPECT_EQ(result.exit_code, 1) << result.output;
-    EXPECT_TRUE(contains(result.output, "/nonexistent-dir/tree.glb")) << result.output;
-}
-
-TEST(Cli, UnknownOutputFormat) {
-    test::ScratchDir dir("cli-format");
-    const test::CommandResult result = treecage("generate --out " + dir.file("tree.stl"));
-    EXPECT_EQ(result.exit_code, 1) << result.output;
-    EXPECT_TRUE(contains(result.output, ".stl")) << result.output;
-    EXPECT_TRUE(std::filesystem::is_empty(dir.path()));
-}
-
-TEST(Cli, InfoOnAMissingFileNamesIt) {
-    const test::CommandResult result = treecage("info /no/such/tree.glb");
-    EXPECT_EQ(result.exit_code, 1) << result.output;
-    EXPECT_TRUE(contains(result.output, "/no/such/tree.glb")) << result.output;
-}
-
-TEST(Cli, InfoOnGarbageSaysWhatIsWrong) {
-    test::ScratchDir dir("cli-garbage");
-    const std::string path = dir.file("garbage.glb");
-    std::ofstream(path) << "this is not a glb file at all";
-    const test::CommandResult result = treecage("info " + path);
-    EXPECT_EQ(result.exit_code, 1) << result.output;
-    EXPECT_TRUE(contains(result.output, path)) << result.output;
-}
-
-TEST(Cli, NeitherFileNorPreset) {
-    const test::CommandResult result = treecage("info oak");
-    EXPECT_EQ(result.exit_code, 1) << result.output;
-    EXPECT_TRUE(contains(result.output, "apple")) << result.output;
 }
 
 }  // namespace

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# The test suite built with AddressSanitizer + UndefinedBehaviorSanitizer (gcc), run by ctest.
+# Any finding aborts its test (-fno-sanitize-recover=all, halt_on_error=1), so zero findings is
+# a green run. -O1 -g: the sanitizers' usual level, quick to build and fast enough to run.
+# Excluded: consumer_find_package (it links the installed, instrumented static libraries into an
+# outside project built without sanitizers; packaging is tested by the Release run), the
+# benchmarks, the Node.js glTF checks (they run our exporter's output through the validator and
+# three.js; the exporter itself is tested here by test_gltf_animation) and the hour-long storm
+# soak (Release only: under ASan it would take most of CI's time; the storm-hour tests of
+# test_storm_hour run here).
+# Environment: TREECAGE_ASAN_BUILD_DIR (default build-asan/), JOBS.
+set -euo pipefail
+
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+build=${TREECAGE_ASAN_BUILD_DIR:-$root/build-asan}
+jobs=${JOBS:-$(nproc)}
+start=$(date +%s)
+
+export ASAN_OPTIONS=halt_on_error=1:abort_on_error=1:detect_leaks=1:detect_stack_use_after_return=1:strict_init_order=1:check_initialization_order=1
+export UBSAN_OPTIONS=halt_on_error=1:abort_on_error=1:print_stacktrace=1
+# gtest_discover_tests runs every test program at build time: those runs are sanitized too.
+
+echo "== configuring $build (RelWithDebInfo -O1, address,undefined)"
+cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+    "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g" \
+    -DTREECAGE_SANITIZE=address,undefined -DTREECAGE_WARNINGS_AS_ERRORS=ON \
+    -DTREECAGE_BUILD_BENCHMARKS=OFF >/dev/null
+echo "== building with $jobs jobs"
+cmake --build "$build" -j"$jobs"
+echo "== running every test under the sanitizers"
+TREECAGE_REQUIRE_DISPLAY=1 xvfb-run -a -s "-screen 0 1280x1024x24" \
+    ctest --test-dir "$build" --output-on-failure -j"$jobs" --timeout 1800 \
+    -LE "consumer|gltf_check" -E "Soak\."
+echo "== sanitizers: no findings ($(($(date +%s) - start)) s)"
