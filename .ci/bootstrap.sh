@@ -24,7 +24,15 @@ packages=(
     cmake g++ make pkg-config
     libglm-dev libglfw3-dev libembree-dev libtinygltf-dev nlohmann-json3-dev
     libcli11-dev libstb-dev libeigen3-dev libgtest-dev libgmock-dev
+    # The viewer and headless rendering: GL loader, Dear ImGui, a virtual display, videos.
+    libepoxy-dev libimgui-dev xvfb xauth libgl1-mesa-dri ffmpeg
+    # The reliability gates (.ci/sanitize.sh, .ci/fuzz.sh): clang's libFuzzer and sanitizers.
+    clang libclang-rt-14-dev libomp-dev
 )
+# glTF checks run the Khronos validator and three.js under Node.js (tests/gltf_check/).
+if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then
+    packages+=(nodejs npm)
+fi
 
 missing=()
 for package in "${packages[@]}"; do
@@ -40,6 +48,9 @@ if ((${#missing[@]})); then
     DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
 
+# libgomp's default active waiting starves the other thread on a busy machine (docs/simulation.md).
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
+
 werror=OFF
 if [ "${CI:-}" = "true" ]; then werror=ON; fi
 echo "== configuring $build (Release, warnings as errors: $werror)"
@@ -50,10 +61,15 @@ cmake --build "$build" -j"$jobs"
 treecage="$build/demos/treecage"
 if [ "$mode" = main ]; then
     mkdir -p "$out"
-    echo "== main job: the default tree"
+    echo "== main job: the default tree, and 10 s of it in a strong wind"
     "$treecage" generate --out "$out/default-tree.glb" --picture "$out/default-tree.png"
-    echo "== wrote $out/default-tree.glb and the preview $out/default-tree.png"
+    "$treecage" wind --seconds 10 --fps 30 --encoding cage \
+        --out "$out/default-tree-wind.glb" --picture "$out/default-tree-wind.png"
+    echo "== wrote $out/default-tree-wind.glb (animated glTF) with the preview" \
+        "$out/default-tree-wind.png, and the rest tree $out/default-tree.glb ($out/default-tree.png)"
 else
-    echo "== running every test"
-    ctest --test-dir "$build" --output-on-failure -j"$jobs" --timeout 900
+    echo "== running every test (rendering tests on a virtual display)"
+    # TREECAGE_REQUIRE_DISPLAY: a rendering test that cannot open a display fails, not skips.
+    TREECAGE_REQUIRE_DISPLAY=1 xvfb-run -a -s "-screen 0 1280x1024x24" \
+        ctest --test-dir "$build" --output-on-failure -j"$jobs" --timeout 900
 fi

@@ -69,11 +69,23 @@ CLI::Validator positive_up_to(double max) {
         description.str());
 }
 
+OutputFiles::~OutputFiles() {
+    for (const std::string& path : paths_) {
+        std::error_code ignored;
+        std::filesystem::remove(path, ignored);
+    }
+}
+
+void OutputFiles::written(std::string path) {
+    if (!path.empty()) paths_.push_back(std::move(path));
+}
+
 void TreeArguments::add_generator_options(CLI::App& command, const std::string& seed_option) {
-    command.add_option(seed_option, seed, "Random seed of the procedural tree")->capture_default_str();
+    command.add_option(seed_option, seed, "Random seed of the procedural tree")
+        ->capture_default_str();
     command
         .add_option("--detail", detail,
-                    "Mesh detail: 1 = real-time; apple 8.5 / birch 5.5 = over a million vertices")
+                    "Mesh detail: 1 = real-time; apple 10.5 / birch 5.5 = over a million vertices")
         ->check(finite_in(0.01, 64.0))
         ->capture_default_str();
     command.add_flag("!--no-leaves", leaves, "Generate the tree without leaves");

@@ -30,6 +30,8 @@ void add_info_command(CLI::App& app, std::vector<Command>& commands);
 void add_deform_command(CLI::App& app, std::vector<Command>& commands);
 void add_wind_command(CLI::App& app, std::vector<Command>& commands);
 void add_grow_command(CLI::App& app, std::vector<Command>& commands);
+void add_view_command(CLI::App& app, std::vector<Command>& commands);    // view_command.cpp
+void add_render_command(CLI::App& app, std::vector<Command>& commands);  // render_command.cpp
 
 /// Prints "treecage <command>: error: <message>" on stderr and returns
 /// exit_failure.
@@ -41,6 +43,24 @@ CLI::Validator finite_in(double min, double max);
 
 /// Rejects NaN, infinity, zero, negative values and values above `max`: (0, max].
 CLI::Validator positive_up_to(double max);
+
+/// Files a command has written so far: if the command fails before commit(), they are removed,
+/// so a failed run leaves no output behind (each file itself is written atomically; this makes
+/// a command's set of files all-or-nothing too).
+class OutputFiles {
+public:
+    OutputFiles() = default;
+    OutputFiles(const OutputFiles&) = delete;
+    OutputFiles& operator=(const OutputFiles&) = delete;
+    ~OutputFiles();
+    /// Records a file the command has just written (empty paths are ignored).
+    void written(std::string path);
+    /// The command succeeded: keep everything.
+    void commit() { paths_.clear(); }
+
+private:
+    std::vector<std::string> paths_;
+};
 
 /// A tree named on the command line, and where it came from, for summaries:
 /// "preset apple (seed 1, detail 1)" or the file's path.

@@ -35,6 +35,27 @@ void ClipArguments::add_options(CLI::App& command) {
     command.add_option("--out", out, "The clip: .glb or .gltf (animated glTF), .tcclip (baked)")
         ->required();
     command.add_option("--picture", picture, "Also write a strip of frames, .png");
+    command
+        .add_option("--encoding", encoding,
+                    "glTF animation: keyframes (a morph target per frame, plays anywhere) or cage "
+                    "(SVD modes of the cage motion: compact)")
+        ->check(CLI::IsMember({"keyframes", "cage"}))
+        ->capture_default_str();
+    command
+        .add_option("--tolerance", tolerance,
+                    "glTF cage encoding: largest position error, relative to the tree's height")
+        ->check(finite_in(0.0, 0.1))
+        ->capture_default_str();
+}
+
+Result<GltfAnimationOptions> ClipArguments::gltf_options() const {
+    Result<GltfEncoding> parsed = parse_gltf_encoding(encoding);
+    if (!parsed) return Error{"--encoding: " + parsed.error().message};
+    GltfAnimationOptions options;
+    options.encoding = *parsed;
+    options.tolerance = tolerance;
+    options.normals = normals;
+    return options;
 }
 
 void WindArguments::add_options(CLI::App& command, const std::string& default_preset) {
@@ -198,21 +219,32 @@ Status write_clip_picture(const TreeModel& model, const BakedClip& clip, int cou
     return write_png(side_by_side(images, 6), path);
 }
 
-Result<std::uint64_t> write_clip(const TreeModel& model, const BakedClip& clip,
-                                 const std::string& path) {
-    Result<ClipFileKind> kind = clip_file_kind(path);
+Result<WrittenClip> write_clip(const TreeModel& model, const BakedClip& clip,
+                               const ClipArguments& arguments, const Binding* binding) {
+    Result<ClipFileKind> kind = clip_file_kind(arguments.out);
     if (!kind) return kind.error();
-    (void)model;
-    switch (*kind) {
-        case ClipFileKind::baked_clip:
-            if (Status written = write_baked_clip(clip, path); !written) return written.error();
-            break;
-        case ClipFileKind::gltf:
-            return Error{"--out: animated glTF is not available in this build; write .tcclip"};
+    WrittenClip written;
+    if (*kind == ClipFileKind::baked_clip) {
+        if (Status saved = write_baked_clip(clip, arguments.out); !saved) return saved.error();
+        std::error_code ignored;
+        const std::uintmax_t bytes = std::filesystem::file_size(arguments.out, ignored);
+        written.bytes = ignored ? 0 : static_cast<std::uint64_t>(bytes);
+        written.details = "baked clip (docs/baked-clip-format.md)";
+        return written;
     }
-    std::error_code ignored;
-    const std::uintmax_t bytes = std::filesystem::file_size(path, ignored);
-    return static_cast<std::uint64_t>(ignored ? 0 : bytes);
+    Result<GltfAnimationOptions> options = arguments.gltf_options();
+    if (!options) return options.error();
+    Result<GltfAnimationReport> report =
+        save_animated_gltf(model, clip, binding, arguments.out, *options);
+    if (!report) return report.error();
+    written.bytes = report->bytes;
+    std::ostringstream details;
+    details << "glTF, " << to_string(report->encoding) << " encoding, " << report->targets
+            << " morph targets, max error " << report->max_error_relative << " × height, "
+            << human_bytes(static_cast<std::uint64_t>(report->bytes_per_second))
+            << " per second of animation";
+    written.details = details.str();
+    return written;
 }
 
 void print_timings(const BakedClip& clip, double write_seconds, double total_seconds) {

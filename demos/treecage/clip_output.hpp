@@ -10,7 +10,9 @@
 #include <CLI/CLI.hpp>
 
 #include "cli.hpp"
+#include "treecage/deform/binding.hpp"
 #include "treecage/engine/baked_clip.hpp"
+#include "treecage/engine/gltf_animation.hpp"
 #include "treecage/engine/timeline.hpp"
 #include "treecage/model/tree_model.hpp"
 
@@ -27,9 +29,14 @@ struct ClipArguments {
     bool quiet = false;
     std::string out;
     std::string picture;
+    std::string encoding = "keyframes";  ///< glTF: keyframes or cage
+    double tolerance = 1e-4;             ///< glTF cage encoding, × tree height
 
-    /// Adds --fps, --seed, --w, --stiffness, --threads, --no-normals, --quiet, --out, --picture.
+    /// Adds --fps, --seed, --w, --stiffness, --threads, --no-normals, --quiet, --out, --picture,
+    /// --encoding, --tolerance.
     void add_options(CLI::App& command);
+    /// The glTF export's options from --encoding and --tolerance.
+    Result<GltfAnimationOptions> gltf_options() const;
 };
 
 /// Options of the air, on top of a named preset (breeze, strong, storm, calm).
@@ -84,9 +91,16 @@ ClipMotion measure_motion(const TreeModel& model, const BakedClip& clip);
 Status write_clip_picture(const TreeModel& model, const BakedClip& clip, int count,
                           const std::string& path);
 
-/// Writes the clip to `path` in the form its extension names. Returns the bytes written.
-Result<std::uint64_t> write_clip(const TreeModel& model, const BakedClip& clip,
-                                 const std::string& path);
+/// What write_clip() wrote.
+struct WrittenClip {
+    std::uint64_t bytes = 0;
+    std::string details;  ///< e.g. "cage encoding, 3 morph targets, max error 5.6e-05 × height"
+};
+
+/// Writes the clip to `path` in the form its extension names. `binding`: the wind clip's (for
+/// the glTF cage encoding; may be null).
+Result<WrittenClip> write_clip(const TreeModel& model, const BakedClip& clip,
+                               const ClipArguments& arguments, const Binding* binding);
 
 /// Prints the timing lines of a bake ("timing: setup …, sim …") and the write time.
 void print_timings(const BakedClip& clip, double write_seconds, double total_seconds);

@@ -91,8 +91,29 @@ int run_deform(const CLI::App& command, const DeformArguments& arguments) {
     job.normals = {&deformed.mesh.normals[0].x, 3 * deformed.mesh.vertex_count()};
     if (Status ran = job.Run(); !ran) return report_error(command, ran.error().message);
 
+    // The picture before the tree: one file to take back if the tree cannot be written.
+    OutputFiles outputs;
+    if (!arguments.picture.empty()) {
+        RenderOptions options;
+        options.width = 960;
+        options.height = 960;
+        // Frame the trees and their cages, before and after, so no cage runs off the picture.
+        std::vector<glm::vec3> both(model.mesh.positions);
+        both.insert(both.end(), deformed.mesh.positions.begin(), deformed.mesh.positions.end());
+        for (const std::vector<float>* cage : {&rig->rest_vertices, &cage_positions})
+            for (std::size_t i = 0; i + 2 < cage->size(); i += 3)
+                both.emplace_back((*cage)[i], (*cage)[i + 1], (*cage)[i + 2]);
+        const Camera camera = frame_points(both, 20.0f, 10.0f, 1.0f);
+        const Image before = render_view(model.mesh, *rig, rig->rest_vertices, camera, options);
+        const Image after = render_view(deformed.mesh, *rig, cage_positions, camera, options);
+        if (Status written = write_png(side_by_side({before, after}, 8), arguments.picture);
+            !written)
+            return report_error(command, written.error().message);
+        outputs.written(arguments.picture);
+    }
     if (Status saved = save_tree(deformed, arguments.out); !saved)
         return report_error(command, saved.error().message);
+    outputs.commit();
 
     std::printf("tree:      %s\n", loaded->description.c_str());
     std::printf("rig:       %zu cages, depth %d, %d segment(s), w = %g\n", rig->cages.size(),
@@ -112,25 +133,9 @@ int run_deform(const CLI::App& command, const DeformArguments& arguments) {
             values.size(), values[values.size() / 2], values.back());
     }
     std::printf("wrote:     %s\n", arguments.out.c_str());
-
-    if (!arguments.picture.empty()) {
-        RenderOptions options;
-        options.width = 960;
-        options.height = 960;
-        // Frame the trees and their cages, before and after, so no cage runs off the picture.
-        std::vector<glm::vec3> both(model.mesh.positions);
-        both.insert(both.end(), deformed.mesh.positions.begin(), deformed.mesh.positions.end());
-        for (const std::vector<float>* cage : {&rig->rest_vertices, &cage_positions})
-            for (std::size_t i = 0; i + 2 < cage->size(); i += 3)
-                both.emplace_back((*cage)[i], (*cage)[i + 1], (*cage)[i + 2]);
-        const Camera camera = frame_points(both, 20.0f, 10.0f, 1.0f);
-        const Image before = render_view(model.mesh, *rig, rig->rest_vertices, camera, options);
-        const Image after = render_view(deformed.mesh, *rig, cage_positions, camera, options);
-        if (Status written = write_png(side_by_side({before, after}, 8), arguments.picture);
-            !written)
-            return report_error(command, written.error().message);
+    if (!arguments.picture.empty())
         std::printf("picture:   %s (before | after)\n", arguments.picture.c_str());
-    }
+
     return 0;
 }
 

@@ -33,11 +33,16 @@ int run_generate(const CLI::App& command, const GenerateArguments& arguments) {
         if (!image) return report_error(command, image.error().message);
         preview = std::move(image).value();
     }
-    if (Status saved = save_tree(model, arguments.out); !saved)
-        return report_error(command, saved.error().message);
-    if (!arguments.picture.empty())
+    // The picture before the tree: one file to take back if the tree cannot be written.
+    OutputFiles outputs;
+    if (!arguments.picture.empty()) {
         if (Status written = write_png(preview, arguments.picture); !written)
             return report_error(command, written.error().message);
+        outputs.written(arguments.picture);
+    }
+    if (Status saved = save_tree(model, arguments.out); !saved)
+        return report_error(command, saved.error().message);
+    outputs.commit();
     std::cout << "tree:      " << loaded->description << "\n";
     print_tree_summary(std::cout, model);
     std::cout << "wrote:     " << arguments.out << "\n";

@@ -29,6 +29,8 @@ int run_grow(const CLI::App& command, const GrowCommandArguments& arguments) {
         return report_error(command, kind.error().message);
     Result<WindSettings> wind = arguments.wind.settings();
     if (!wind) return report_error(command, wind.error().message);
+    if (Result<GltfAnimationOptions> gltf = arguments.clip.gltf_options(); !gltf)
+        return report_error(command, gltf.error().message);
 
     Result<LoadedTree> loaded = load_tree_argument(arguments.tree);
     if (!loaded) return report_error(command, loaded.error().message);
@@ -55,11 +57,15 @@ int run_grow(const CLI::App& command, const GrowCommandArguments& arguments) {
     if (!clip) return report_error(command, clip.error().message);
 
     const auto write_start = clock::now();
-    Result<std::uint64_t> bytes = write_clip(model, *clip, arguments.clip.out);
-    if (!bytes) return report_error(command, bytes.error().message);
-    if (!arguments.clip.picture.empty())
+    OutputFiles outputs;  // the picture first; taken back if the clip cannot be written
+    if (!arguments.clip.picture.empty()) {
         if (Status drawn = write_clip_picture(model, *clip, 5, arguments.clip.picture); !drawn)
             return report_error(command, drawn.error().message);
+        outputs.written(arguments.clip.picture);
+    }
+    Result<WrittenClip> written = write_clip(model, *clip, arguments.clip, nullptr);
+    if (!written) return report_error(command, written.error().message);
+    outputs.commit();
     const auto end = clock::now();
 
     std::printf("tree:      %s, %zu vertices, %zu branches, %.2f m tall\n",
@@ -75,7 +81,8 @@ int run_grow(const CLI::App& command, const GrowCommandArguments& arguments) {
                 static_cast<double>(arguments.clip.w));
     print_timings(*clip, std::chrono::duration<double>(end - write_start).count(),
                   std::chrono::duration<double>(end - start).count());
-    std::printf("wrote:     %s (%s)\n", arguments.clip.out.c_str(), human_bytes(*bytes).c_str());
+    std::printf("wrote:     %s (%s; %s)\n", arguments.clip.out.c_str(),
+                human_bytes(written->bytes).c_str(), written->details.c_str());
     if (!arguments.clip.picture.empty())
         std::printf("picture:   %s (5 frames, seedling to full tree)\n",
                     arguments.clip.picture.c_str());

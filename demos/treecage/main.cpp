@@ -1,12 +1,38 @@
 // treecage: one program, one subcommand per job. Thin: parse, call the library,
 // report.
 
+#include <cstdlib>
 #include <iostream>
+
+#if defined(__linux__)
+#include <unistd.h>
+#endif
 
 #include "cli.hpp"
 
+namespace {
+
+// OpenMP threads that finish a stage first spin for milliseconds by default (libgomp's active
+// wait), taking the core from the thread still working and from the next stage: on a busy
+// 2-core machine a 2-thread bake ran 10× slower than with passive waiting (docs/simulation.md,
+// "Threads"). libgomp reads OMP_WAIT_POLICY once, when it loads, so the program restarts itself
+// with it set unless the user chose a policy.
+void prefer_passive_openmp_waiting(char** argv) {
+#if defined(__linux__)
+    if (std::getenv("OMP_WAIT_POLICY") != nullptr) return;
+    if (::setenv("OMP_WAIT_POLICY", "passive", 0) != 0) return;
+    ::execv("/proc/self/exe", argv);
+    // Could not restart (no /proc): go on with the default policy.
+#else
+    (void)argv;
+#endif
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
     using namespace treecage::cli;
+    prefer_passive_openmp_waiting(argv);
     CLI::App app{"treecage: cage-based procedural animation of trees", "treecage"};
     app.require_subcommand(1);
     std::vector<Command> commands;
@@ -15,6 +41,8 @@ int main(int argc, char** argv) {
     add_deform_command(app, commands);
     add_wind_command(app, commands);
     add_grow_command(app, commands);
+    add_view_command(app, commands);
+    add_render_command(app, commands);
 
     try {
         app.parse(argc, argv);

@@ -6,7 +6,7 @@
 #include <memory>
 
 #include "clip_output.hpp"
-#include "tree_summary.hpp"
+#include "treecage/engine/collisions.hpp"
 
 namespace treecage::cli {
 namespace {
@@ -19,6 +19,9 @@ struct WindCommandArguments {
     double warmup = 3.0;
     int depth = 3;
     int segments = 1;
+    std::string collisions;  // report path, or empty
+    bool collision_response = false;
+    bool collision_leaves = false;
 };
 
 int run_wind(const CLI::App& command, const WindCommandArguments& arguments) {
@@ -29,6 +32,8 @@ int run_wind(const CLI::App& command, const WindCommandArguments& arguments) {
         return report_error(command, kind.error().message);
     Result<WindSettings> wind = arguments.wind.settings();
     if (!wind) return report_error(command, wind.error().message);
+    if (Result<GltfAnimationOptions> gltf = arguments.clip.gltf_options(); !gltf)
+        return report_error(command, gltf.error().message);
 
     Result<LoadedTree> loaded = load_tree_argument(arguments.tree);
     if (!loaded) return report_error(command, loaded.error().message);
@@ -46,19 +51,44 @@ int run_wind(const CLI::App& command, const WindCommandArguments& arguments) {
     settings.seed = arguments.clip.seed;
     settings.threads = arguments.clip.threads;
     settings.normals = arguments.clip.normals;
+    const bool check_collisions = !arguments.collisions.empty() || arguments.collision_response;
+    settings.collisions.enabled = check_collisions;
+    settings.collisions.response = arguments.collision_response;
+    settings.collisions.include_leaves = arguments.collision_leaves;
 
     ProgressBar bar(arguments.clip.quiet);
-    Result<BakedClip> clip =
-        bake_wind_clip(model, settings, [&bar](const BakeProgress& p) { bar(p); });
+    CollisionReport collisions(model.branches.size(), arguments.collision_leaves,
+                               arguments.collision_response);
+    Result<BakedClip> clip = bake_wind_clip(
+        model, settings, [&bar](const BakeProgress& p) { bar(p); }, &collisions);
     bar.finish();
     if (!clip) return report_error(command, clip.error().message);
 
     const auto write_start = clock::now();
-    Result<std::uint64_t> bytes = write_clip(model, *clip, arguments.clip.out);
-    if (!bytes) return report_error(command, bytes.error().message);
-    if (!arguments.clip.picture.empty())
+    // The glTF cage encoding builds its targets from the binding the clip was baked with.
+    std::unique_ptr<Binding> binding;
+    if (clip_file_kind(arguments.clip.out).ok() &&
+        *clip_file_kind(arguments.clip.out) == ClipFileKind::gltf &&
+        arguments.clip.encoding == "cage") {
+        Result<Binding> built = build_wind_clip_binding(model, settings);
+        if (!built) return report_error(command, built.error().message);
+        binding = std::make_unique<Binding>(std::move(built).value());
+    }
+    // The small files first; the clip last. A failure takes back what was written.
+    OutputFiles outputs;
+    if (!arguments.clip.picture.empty()) {
         if (Status drawn = write_clip_picture(model, *clip, 4, arguments.clip.picture); !drawn)
             return report_error(command, drawn.error().message);
+        outputs.written(arguments.clip.picture);
+    }
+    if (!arguments.collisions.empty()) {
+        if (Status saved = write_collision_report(collisions, arguments.collisions); !saved)
+            return report_error(command, saved.error().message);
+        outputs.written(arguments.collisions);
+    }
+    Result<WrittenClip> written = write_clip(model, *clip, arguments.clip, binding.get());
+    if (!written) return report_error(command, written.error().message);
+    outputs.commit();
     const auto end = clock::now();
 
     const float height = tree_height(model);
@@ -86,7 +116,24 @@ int run_wind(const CLI::App& command, const WindCommandArguments& arguments) {
         static_cast<unsigned long long>(motion.max_frame), motion.mean_displacement);
     print_timings(*clip, std::chrono::duration<double>(end - write_start).count(),
                   std::chrono::duration<double>(end - start).count());
-    std::printf("wrote:     %s (%s)\n", arguments.clip.out.c_str(), human_bytes(*bytes).c_str());
+    if (check_collisions) {
+        const std::vector<PairSummary> worst = collisions.worst_pairs();
+        std::printf("collisions: %llu of %llu frames, %zu branch pairs%s",
+                    static_cast<unsigned long long>(collisions.frames_with_collisions()),
+                    static_cast<unsigned long long>(collisions.frame_count()), worst.size(),
+                    arguments.collision_response ? " (response on)" : "");
+        if (!worst.empty())
+            std::printf(", worst %s × %s %.1f mm deep at frame %llu",
+                        model.branches[worst[0].branch_a].name.c_str(),
+                        model.branches[worst[0].branch_b].name.c_str(),
+                        1e3 * static_cast<double>(worst[0].max_depth),
+                        static_cast<unsigned long long>(worst[0].max_depth_frame));
+        std::printf("\n");
+    }
+    std::printf("wrote:     %s (%s; %s)\n", arguments.clip.out.c_str(),
+                human_bytes(written->bytes).c_str(), written->details.c_str());
+    if (!arguments.collisions.empty())
+        std::printf("report:    %s (docs/collisions.md)\n", arguments.collisions.c_str());
     if (!arguments.clip.picture.empty())
         std::printf("picture:   %s (4 frames, first to last)\n", arguments.clip.picture.c_str());
     return 0;
@@ -117,6 +164,13 @@ void add_wind_command(CLI::App& app, std::vector<Command>& commands) {
         ->check(CLI::Range(1, 64))
         ->capture_default_str();
     arguments->clip.add_options(*command);
+    command->add_option(
+        "--collisions", arguments->collisions,
+        "Check every frame for crossing branches (Embree), write the report, .json");
+    command->add_flag("--collision-response", arguments->collision_response,
+                      "Push crossing branches apart in the simulation");
+    command->add_flag("--collision-leaves", arguments->collision_leaves,
+                      "Count leaves in the collision check");
     commands.push_back({command, [command, arguments] { return run_wind(*command, *arguments); }});
 }
 

@@ -19,7 +19,7 @@ constexpr float max_detail = 64.0f;
 TreeParameters apple() {
     TreeParameters p;
     p.trunk_height = 2.4f;
-    p.trunk_radius = 0.14f;
+    p.trunk_radius = 0.06f;  // a 12 cm trunk: a 3.6 m semi-dwarf apple (docs/simulation.md §8.1)
     p.trunk_flare = 0.35f;
     p.trunk_flare_height = 0.35f;
     p.trunk_lean_deg = 4.0f;

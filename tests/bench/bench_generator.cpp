@@ -68,7 +68,7 @@ int main(int argc, char** argv) {
     std::printf("detail -> vertices (seed 1; with leaves / bark only)\n");
     for (const std::string& preset : treecage::preset_names()) {
         const TreeParameters parameters = *treecage::preset_parameters(preset);
-        for (float detail : {0.1f, 0.25f, 0.5f, 1.0f, 2.0f, 3.0f, 3.5f, 4.0f, 5.5f, 8.5f}) {
+        for (float detail : {0.1f, 0.25f, 0.5f, 1.0f, 2.0f, 3.0f, 3.5f, 4.0f, 5.5f, 8.5f, 10.5f}) {
             const std::size_t with = grow(parameters, detail, true).mesh.vertex_count();
             const std::size_t without = grow(parameters, detail, false).mesh.vertex_count();
             std::printf("  %-6s detail %5.2f  %10zu  %10zu\n", preset.c_str(), detail, with,
@@ -78,7 +78,7 @@ int main(int argc, char** argv) {
 
     const double triad = triad_bandwidth(64u << 20, 1, 9);
     report("memory triad, 1 thread", triad / 1e9, "GB/s");
-    const std::vector<Case> cases = {{"apple", 1.0f}, {"apple", 3.5f}, {"apple", 8.5f},
+    const std::vector<Case> cases = {{"apple", 1.0f}, {"apple", 3.5f}, {"apple", 10.5f},
                                      {"birch", 1.0f}, {"birch", 2.0f}, {"birch", 5.5f}};
     for (const Case& c : cases) {
         const TreeParameters parameters = *treecage::preset_parameters(c.preset);

@@ -10,6 +10,7 @@
 #include "test_support.hpp"
 #include "treecage/engine/baked_clip.hpp"
 #include "treecage/engine/generator.hpp"
+#include "treecage/engine/tree_io.hpp"
 
 namespace treecage {
 namespace {
@@ -115,6 +116,32 @@ TEST(ClipCommands, GrowBakesFromSeedlingToTree) {
         return top;
     };
     EXPECT_LT(height(0), 0.2f * height(clip->frame_count - 1));
+}
+
+TEST(ClipCommands, WindWritesAnimatedGltfAndACollisionReport) {
+    test::ScratchDir dir("cli-wind-gltf");
+    for (const char* encoding : {"keyframes", "cage"}) {
+        const std::string out = dir.file(std::string("wind-") + encoding + ".glb");
+        const std::string report = dir.file(std::string("collisions-") + encoding + ".json");
+        const test::CommandResult baked =
+            treecage("wind " + small_tree + " --seconds 1 --fps 10 --encoding " + encoding +
+                     " --out " + out + " --collisions " + report);
+        ASSERT_EQ(baked.exit_code, 0) << baked.output;
+        EXPECT_TRUE(contains(baked.output, std::string(encoding) + " encoding")) << baked.output;
+        EXPECT_TRUE(contains(baked.output, "collisions:")) << baked.output;
+        // Our importer reads the animated file back as the rest tree.
+        const Result<ImportedTree> tree = load_tree(out);
+        ASSERT_TRUE(tree.ok()) << tree.error().message;
+        EXPECT_EQ(tree->model.branches.size(), 557u);
+        ASSERT_TRUE(std::filesystem::exists(report));
+        EXPECT_GT(std::filesystem::file_size(report), 10u);
+    }
+    // An encoding that does not exist is a usage error, and nothing is written.
+    const test::CommandResult bad =
+        treecage("wind " + small_tree + " --encoding mpeg --out " + dir.file("bad.glb"));
+    EXPECT_EQ(bad.exit_code, 2) << bad.output;
+    EXPECT_TRUE(contains(bad.output, "--encoding")) << bad.output;
+    EXPECT_FALSE(std::filesystem::exists(dir.file("bad.glb")));
 }
 
 TEST(ClipCommands, BadParametersAreNamedAndWriteNothing) {

@@ -21,7 +21,7 @@ namespace treecage {
 namespace {
 
 // The details that give at least a million vertices (bark only), as docs/generator.md says.
-constexpr float apple_million_detail = 8.5f;
+constexpr float apple_million_detail = 10.5f;
 constexpr float birch_million_detail = 5.5f;
 
 TreeModel generate(const std::string& preset, std::uint32_t seed, float detail,
@@ -148,7 +148,7 @@ TEST(GeneratorDeterminism, DifferentSeedsDiffer) {
 // FMA contraction make these the same on every machine and compiler. A deliberate change of a
 // preset or of the generator changes them: update the constants in the same commit (and say so).
 TEST(GeneratorDeterminism, GoldenFingerprints) {
-    EXPECT_EQ(fingerprint(generate("apple", 1, 1.0f)), 8167073233602426868ull);
+    EXPECT_EQ(fingerprint(generate("apple", 1, 1.0f)), 13979596675808131882ull);
     EXPECT_EQ(fingerprint(generate("birch", 1, 1.0f)), 6587195635531350922ull);
 }
 
