@@ -22,13 +22,7 @@
 namespace {
 
 using namespace treecage;
-
-std::string load_average() {
-    std::ifstream in("/proc/loadavg");
-    std::string one, five, fifteen;
-    in >> one >> five >> fifteen;
-    return one + " " + five + " " + fifteen;
-}
+using bench::load_average;
 
 // CPU time of the process, all threads [s]: on a loaded machine the wall time says more
 // about the neighbours than about the check; CPU time / threads is its unloaded wall time

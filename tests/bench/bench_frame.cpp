@@ -18,13 +18,7 @@
 namespace {
 
 using namespace treecage;
-
-std::string load_average() {
-    std::ifstream in("/proc/loadavg");
-    std::string one, five, fifteen;
-    in >> one >> five >> fifteen;
-    return one + " " + five + " " + fifteen;
-}
+using bench::load_average;
 
 Result<TreeModel> tree_with_about(std::size_t vertices, bool smoke) {
     const Result<TreeParameters> parameters = preset_parameters(default_preset_name());

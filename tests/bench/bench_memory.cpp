@@ -23,6 +23,7 @@
 namespace {
 
 using namespace treecage;
+using bench::load_average;
 
 constexpr double mib = 1024.0 * 1024.0;
 
@@ -50,13 +51,6 @@ double heap_in_use() {
 void reset_peak() {
     std::ofstream("/proc/self/clear_refs") << "5";
     malloc_trim(0);
-}
-
-std::string load_average() {
-    std::ifstream in("/proc/loadavg");
-    std::string one, five, fifteen;
-    in >> one >> five >> fifteen;
-    return one + " " + five + " " + fifteen;
 }
 
 WindClipSettings clip_settings(double seconds) {

@@ -16,13 +16,7 @@
 namespace {
 
 using namespace treecage;
-
-std::string load_average() {
-    std::ifstream in("/proc/loadavg");
-    std::string one, five, fifteen;
-    in >> one >> five >> fifteen;
-    return one + " " + five + " " + fifteen;
-}
+using bench::load_average;
 
 // The reference: per vertex and axis, v += dt·(−k·x − c·v), x += dt·v. What any particle loop
 // must do at least; the spring step adds carrying, wind, drag, edges and the parent's inertia.

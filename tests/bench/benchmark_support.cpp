@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <cstring>
+#include <fstream>
 #include <memory>
 
 namespace treecage::bench {
@@ -58,6 +59,13 @@ double triad_bandwidth(std::size_t bytes_per_array, int threads, int repeats) {
 
 void report(const std::string& name, double value, const std::string& unit) {
     std::printf("%-48s %14.4g %s\n", name.c_str(), value, unit.c_str());
+}
+
+std::string load_average() {
+    std::ifstream in("/proc/loadavg");
+    std::string one, five, fifteen;
+    in >> one >> five >> fifteen;
+    return in ? one + " " + five + " " + fifteen : std::string();
 }
 
 }  // namespace treecage::bench

@@ -24,6 +24,10 @@ double median(std::vector<double> values);
 /// arrays of `bytes_per_array` each, run on `threads` threads (0 = all), median of `repeats`.
 double triad_bandwidth(std::size_t bytes_per_array, int threads, int repeats);
 
+/// The machine's load averages over 1, 5 and 15 minutes, "4.35 4.58 6.24" (from /proc/loadavg;
+/// empty where there is none), printed beside every figure so a reader can judge the noise.
+std::string load_average();
+
 /// Prints "name: value unit" aligned, for the benchmark reports.
 void report(const std::string& name, double value, const std::string& unit);
 

@@ -7,20 +7,13 @@
 
 #include <gtest/gtest.h>
 
-#include "test_support.hpp"
+#include "cli_test.hpp"
 
 namespace treecage {
 namespace {
 
-const std::string cli = TREECAGE_CLI;
-
-test::CommandResult treecage(const std::string& arguments) {
-    return test::run_command(cli + " " + arguments);
-}
-
-bool contains(const std::string& text, const std::string& fragment) {
-    return text.find(fragment) != std::string::npos;
-}
+using test::contains;
+using test::treecage;
 
 TEST(Cli, HelpOnEverySubcommand) {
     for (const char* command : {"", "generate", "info", "deform"}) {

@@ -7,7 +7,7 @@
 
 #include <gtest/gtest.h>
 
-#include "test_support.hpp"
+#include "cli_test.hpp"
 #include "treecage/engine/baked_clip.hpp"
 #include "treecage/engine/generator.hpp"
 #include "treecage/engine/tree_io.hpp"
@@ -15,15 +15,8 @@
 namespace treecage {
 namespace {
 
-const std::string cli = TREECAGE_CLI;
-
-test::CommandResult treecage(const std::string& arguments) {
-    return test::run_command(cli + " " + arguments);
-}
-
-bool contains(const std::string& text, const std::string& fragment) {
-    return text.find(fragment) != std::string::npos;
-}
+using test::contains;
+using test::treecage;
 
 // A small tree keeps every bake here well under a second.
 const std::string small_tree = "apple --detail 0.3 --no-leaves --quiet";
