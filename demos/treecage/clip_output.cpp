@@ -46,6 +46,9 @@ void ClipArguments::add_options(CLI::App& command) {
                     "glTF cage encoding: largest position error, relative to the tree's height")
         ->check(finite_in(0.0, 0.1))
         ->capture_default_str();
+    command.add_flag("--cage-normals", cage_normals,
+                     "glTF cage encoding: morph the normals too (about 2.3x the file; without it "
+                     "viewers light the moving tree with its rest normals)");
 }
 
 Result<GltfAnimationOptions> ClipArguments::gltf_options() const {
@@ -54,7 +57,10 @@ Result<GltfAnimationOptions> ClipArguments::gltf_options() const {
     GltfAnimationOptions options;
     options.encoding = *parsed;
     options.tolerance = tolerance;
-    options.normals = normals;
+    // keyframes: POSITION and NORMAL targets (exact at the keys). cage: the positions are what
+    // the modes reproduce within the tolerance; its normal targets are projections, approximate
+    // and as large again, so they are asked for (docs/gltf-export.md).
+    options.normals = normals && (options.encoding == GltfEncoding::keyframes || cage_normals);
     return options;
 }
 

@@ -31,9 +31,10 @@ struct ClipArguments {
     std::string picture;
     std::string encoding = "keyframes";  ///< glTF: keyframes or cage
     double tolerance = 1e-4;             ///< glTF cage encoding, × tree height
+    bool cage_normals = false;           ///< glTF cage encoding: NORMAL targets too
 
     /// Adds --fps, --seed, --w, --stiffness, --threads, --no-normals, --quiet, --out, --picture,
-    /// --encoding, --tolerance.
+    /// --encoding, --tolerance, --cage-normals.
     void add_options(CLI::App& command);
     /// The glTF export's options from --encoding and --tolerance.
     Result<GltfAnimationOptions> gltf_options() const;

@@ -4,8 +4,6 @@
 #include <array>
 #include <chrono>
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
 #include <cstring>
 #include <limits>
 #include <map>
@@ -481,13 +479,8 @@ Eigen::Index search_modes(const BakedClip& clip, const std::vector<float>& rest,
     const Eigen::Index n = basis.s.size();
     Eigen::Index candidates = std::min(n, too_few + window);
     for (;;) {
-        const auto PROFILE_start = Clock::now();
         const std::vector<double> curve =
             error_curve(clip, rest, blocks, basis, binding, candidates, too_few, frames, targets);
-        if (std::getenv("TREECAGE_GLTF_PROFILE"))
-            std::fprintf(stderr, "PROFILE   pass frames %zu modes %ld..%ld %.3f s\n", frames.size(),
-                         static_cast<long>(too_few), static_cast<long>(candidates),
-                         std::chrono::duration<double>(Clock::now() - PROFILE_start).count());
         for (Eigen::Index r = too_few; r <= candidates; ++r)
             if (curve[static_cast<std::size_t>(r)] <= budget) {
                 error = curve[static_cast<std::size_t>(r)];
@@ -545,7 +538,7 @@ ModeChoice choose_modes(const BakedClip& clip, const std::vector<float>& rest,
         return {std::min(std::max<Eigen::Index>(lower, 1), n), error, true};
     }
     const Eigen::Index r = search_modes(clip, rest, blocks, basis, binding, budget, too_few,
-                                        std::max<Eigen::Index>(too_few / 8, 4), {}, targets, error);
+                                        std::max<Eigen::Index>(too_few / 8, 8), {}, targets, error);
     if (r < 0) return {-1, error};
     return {std::min(std::max<Eigen::Index>(r, 1), n), error};
 }
@@ -569,16 +562,9 @@ Result<Encoded> encode_cage(tinygltf::Model& gltf, const TreeModel& model, const
     TemporalBasis basis;
     std::vector<MatrixF> targets;
     ModeChoice choice{-1, 0.0};
-    const Clock::time_point PROFILE_t0 = Clock::now();
-    auto PROFILE = [&](const char* what) {
-        if (std::getenv("TREECAGE_GLTF_PROFILE"))
-            std::fprintf(stderr, "PROFILE %s %.3f s\n", what,
-                         std::chrono::duration<double>(Clock::now() - PROFILE_t0).count());
-    };
     if (clip.kind == ClipKind::wind &&
         std::min(frames, 3 * clip.control_count) <= max_cage_frames) {
         basis = controls_basis(clip);
-        PROFILE("basis");
         choice = choose_modes(clip, rest, blocks, basis, binding, tolerance, budget, targets);
         out.basis = "controls";
     }
@@ -593,7 +579,6 @@ Result<Encoded> encode_cage(tinygltf::Model& gltf, const TreeModel& model, const
         if (choice.modes < 0) choice.modes = basis.s.size();  // all there is: report the error
         out.basis = "positions";
     }
-    PROFILE("choose");
     out.candidate_modes = static_cast<std::size_t>(basis.s.size());
     const std::size_t data_size = gltf.buffers[0].data.size();
     const std::size_t view_count = gltf.bufferViews.size(), accessor_count = gltf.accessors.size();
@@ -854,7 +839,6 @@ Result<Encoded> encode_cage(tinygltf::Model& gltf, const TreeModel& model, const
         return ok_status();
     };
     if (Status s = encode_modes(choice.modes); !s) return s.error();
-    PROFILE("write");
     if (choice.sampled && out.max_error > tolerance) {
         // The frames between the sampled ones need more modes: search on over every frame.
         drop_written();
@@ -866,7 +850,6 @@ Result<Encoded> encode_cage(tinygltf::Model& gltf, const TreeModel& model, const
         if (r < 0) r = basis.s.size();  // all there is: report the error
         r = std::min(std::max<Eigen::Index>(r, 1), basis.s.size());
         if (Status s = encode_modes(r); !s) return s.error();
-        PROFILE("write again");
     }
     if (out.quantized_targets > 0) {
         gltf.extensionsUsed.push_back("KHR_mesh_quantization");

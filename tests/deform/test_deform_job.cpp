@@ -27,16 +27,28 @@
 #include "treecage/deform/deform_job.hpp"
 #include "treecage/engine/generator.hpp"
 
+// AddressSanitizer owns malloc and operator new: under it the counting replacements below are
+// left out (they would run before its shadow memory exists) and the allocation test is skipped.
+#if defined(__SANITIZE_ADDRESS__)
+#define TREECAGE_TEST_UNDER_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define TREECAGE_TEST_UNDER_ASAN 1
+#endif
+#endif
+
 // ---- Counting every heap allocation of this process while `counting` is set: operator new in
 // all its forms, and malloc/calloc/realloc (so the OpenMP runtime is seen too).
 namespace {
 std::atomic<bool> counting{false};
 std::atomic<long> allocations{0};
-void note_allocation() {
+[[maybe_unused]] void note_allocation() {
     if (counting.load(std::memory_order_relaxed))
         allocations.fetch_add(1, std::memory_order_relaxed);
 }
 }  // namespace
+
+#if !defined(TREECAGE_TEST_UNDER_ASAN)
 
 extern "C" {
 void* __libc_malloc(std::size_t);
@@ -99,6 +111,7 @@ void operator delete(void* p, std::size_t, std::align_val_t) noexcept {
 void operator delete[](void* p, std::size_t, std::align_val_t) noexcept {
     __libc_free(p);
 }
+#endif  // !TREECAGE_TEST_UNDER_ASAN
 
 namespace treecage {
 namespace {
@@ -195,6 +208,9 @@ TEST(DeformJob, BitIdenticalForAnyThreadCount) {
 }
 
 TEST(DeformJob, AllocatesNothing) {
+#if defined(TREECAGE_TEST_UNDER_ASAN)
+    GTEST_SKIP() << "allocations are counted by replacing malloc, which AddressSanitizer owns";
+#endif
     const TreeModel model = apple(0.3f);
     const Binding binding = bind(model.mesh, model, 3, 2, 0.2f);
     const std::vector<float> controls = busy_controls(binding, tree_height(model));

@@ -5,8 +5,9 @@
 // docs/gltf-export.md:
 //   keyframes  one target per baked frame, tent-shaped weights (at most two non-zero at any
 //              time): plays in every viewer, exact at the keys.
-//   cage       a few targets from an SVD of the clip's displacements, truncated at a tolerance:
-//              compact, and within the tolerance of the bake at every key.
+//   cage       a few targets from an SVD of the clip's displacements, truncated at a tolerance,
+//              POSITION stored as int16 (KHR_mesh_quantization): compact, and within the
+//              tolerance of the bake at every key.
 // Every target's weights lie in [0, 1] and the static pose (mesh.weights) is the rest tree.
 
 #include <cstdint>
@@ -41,7 +42,9 @@ struct GltfAnimationOptions {
     /// float rounding). Ignored by keyframes (exact).
     double tolerance = 1e-4;
     /// Morph NORMAL targets as well as POSITION (and the clip must have normals). keyframes:
-    /// exact at the keys; cage: the clip's normals projected onto the position modes.
+    /// exact at the keys; cage: the clip's normals projected onto the position modes (float;
+    /// more than half the file, and about twice the export time). Without them viewers light
+    /// the moving tree with the rest normals.
     bool normals = true;
     /// cage: store each POSITION target as normalized int16 (KHR_mesh_quantization, marked used
     /// and required) when its largest component is ≤ 1 m, the target's scale folded into its
@@ -66,7 +69,7 @@ struct GltfAnimationReport {
     std::size_t candidate_modes = 0;    ///< cage: modes the SVD had to choose from
     std::size_t quantized_targets = 0;  ///< cage: POSITION targets stored as normalized int16
     /// Largest distance between an exported and a baked vertex position at any key [m], as a
-    /// glTF client computes it from the float32 data written (base + Σ weight · target).
+    /// glTF client computes it from the data written (base + Σ weight · decoded target).
     double max_error = 0.0;
     double max_error_relative = 0.0;  ///< max_error / height
     /// Largest |normalize(exported normal) − baked normal| at any key (unit vectors; 0 without
