@@ -12,6 +12,13 @@
 #include "treecage/engine/timeline.hpp"
 #include "treecage/sim/growth.hpp"
 
+// These replacements pair operator new with malloc and operator delete with free, as the
+// standard allows; gcc at -O1 (the sanitizer build) inlines them into library code and then
+// warns that free() meets a pointer from operator new. It is the same pair, so not a mismatch.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
+#endif
+
 namespace {
 std::atomic<std::size_t> allocation_count{0};
 
