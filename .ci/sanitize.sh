@@ -6,8 +6,8 @@
 # outside project built without sanitizers; packaging is tested by the Release run), the
 # benchmarks, the Node.js glTF checks (they run our exporter's output through the validator and
 # three.js; the exporter itself is tested here by test_gltf_animation) and the hour-long storm
-# soak (Release only: under ASan it would take most of CI's time; the storm-hour tests of
-# test_storm_hour run here).
+# soak and the storm-hour tests (Release only: under ASan the birch's storm hour alone takes
+# 113 s here; the sanitizers see the same integrator code in every other sim test).
 # Environment: TREECAGE_ASAN_BUILD_DIR (default build-asan/), JOBS.
 set -euo pipefail
 
@@ -18,6 +18,7 @@ start=$(date +%s)
 
 export ASAN_OPTIONS=halt_on_error=1:abort_on_error=1:detect_leaks=1:detect_stack_use_after_return=1:strict_init_order=1:check_initialization_order=1
 export UBSAN_OPTIONS=halt_on_error=1:abort_on_error=1:print_stacktrace=1
+export LSAN_OPTIONS=suppressions=$root/.ci/lsan.supp:print_suppressions=0
 # gtest_discover_tests runs every test program at build time: those runs are sanitized too.
 
 echo "== configuring $build (RelWithDebInfo -O1, address,undefined)"
@@ -28,7 +29,16 @@ cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
 echo "== building with $jobs jobs"
 cmake --build "$build" -j"$jobs"
 echo "== running every test under the sanitizers"
-TREECAGE_REQUIRE_DISPLAY=1 xvfb-run -a -s "-screen 0 1280x1024x24" \
-    ctest --test-dir "$build" --output-on-failure -j"$jobs" --timeout 1800 \
-    -LE "consumer|gltf_check" -E "Soak\."
+excluded="consumer|gltf_check"
+ctest --test-dir "$build" --output-on-failure -j"$jobs" --timeout 1800 \
+    -LE "$excluded|viewer|opengl" -E "Soak\.|StormHour\."
+# The OpenGL tests and demos: the Mesa driver that Xvfb's GLX loads keeps allocations until exit
+# and is unloaded before LeakSanitizer looks, so its leaks show as "<unknown module>" that no
+# suppression can name. Leak checking is off for these programs only; every other check
+# (addresses, bounds, use after free, undefined behaviour) stays on.
+echo "== the OpenGL tests and demos (leak checking off: the GL driver's, see above)"
+ASAN_OPTIONS="$ASAN_OPTIONS:detect_leaks=0" TREECAGE_REQUIRE_DISPLAY=1 \
+    xvfb-run -a -s "-screen 0 1280x1024x24" \
+    ctest --test-dir "$build" --output-on-failure -j"$jobs" --timeout 1800 -L "viewer|opengl" \
+    -LE "$excluded"
 echo "== sanitizers: no findings ($(($(date +%s) - start)) s)"

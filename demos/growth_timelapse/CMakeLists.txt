@@ -7,5 +7,5 @@ if(TREECAGE_BUILD_TESTS)
     add_test(NAME demo_growth_timelapse_smoke
              COMMAND growth_timelapse --headless --frames 12 --width 320 --height 240
                      --detail 0.5 --video ${CMAKE_CURRENT_BINARY_DIR}/growth_timelapse_smoke.mp4)
-    set_tests_properties(demo_growth_timelapse_smoke PROPERTIES SKIP_RETURN_CODE 77 LABELS demos)
+    set_tests_properties(demo_growth_timelapse_smoke PROPERTIES SKIP_RETURN_CODE 77 LABELS "demos;opengl")
 endif()
