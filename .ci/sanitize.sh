@@ -19,13 +19,14 @@ start=$(date +%s)
 export ASAN_OPTIONS=halt_on_error=1:abort_on_error=1:detect_leaks=1:detect_stack_use_after_return=1:strict_init_order=1:check_initialization_order=1
 export UBSAN_OPTIONS=halt_on_error=1:abort_on_error=1:print_stacktrace=1
 export LSAN_OPTIONS=suppressions=$root/.ci/lsan.supp:print_suppressions=0
-# gtest_discover_tests runs every test program at build time: those runs are sanitized too.
+# Tests are listed when ctest starts (PRE_TEST discovery), not after each link, so a build
+# does not run instrumented programs.
 
 echo "== configuring $build (RelWithDebInfo -O1, address,undefined)"
 cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g" \
     -DTREECAGE_SANITIZE=address,undefined -DTREECAGE_WARNINGS_AS_ERRORS=ON \
-    -DTREECAGE_BUILD_BENCHMARKS=OFF >/dev/null
+    -DTREECAGE_BUILD_BENCHMARKS=OFF -DCMAKE_GTEST_DISCOVER_TESTS_DISCOVERY_MODE=PRE_TEST >/dev/null
 echo "== building with $jobs jobs"
 cmake --build "$build" -j"$jobs"
 echo "== running every test under the sanitizers"
