@@ -27,10 +27,16 @@ Result<TreeModel> tree_with_about(std::size_t vertices, bool smoke) {
     options.detail = smoke ? 0.2f : 1.0f;
     Result<TreeModel> tree = generate_tree(*parameters, options);
     if (!tree || smoke) return tree;
-    // Vertex counts grow about as detail²: two corrections land within a few percent.
+    // Vertex counts grow about as detail² (in steps: ring sides are whole numbers). Correct
+    // toward the target, then step up until the tree has at least that many vertices.
     for (int i = 0; i < 2; ++i) {
         const double ratio = double(vertices) / double(tree->mesh.vertex_count());
         options.detail = static_cast<float>(options.detail * std::sqrt(ratio));
+        tree = generate_tree(*parameters, options);
+        if (!tree) return tree;
+    }
+    for (int i = 0; i < 20 && tree->mesh.vertex_count() < vertices; ++i) {
+        options.detail *= 1.02f;
         tree = generate_tree(*parameters, options);
         if (!tree) return tree;
     }
