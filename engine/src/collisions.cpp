@@ -32,6 +32,28 @@ constexpr std::uint32_t max_hits_per_ray = 16;
 // share the edge's end vertices (coplanar with it, or touching it only at the end) never count.
 constexpr float edge_margin = 1e-4f;
 
+// The ray along a mesh edge from p0 (unit direction, the edge's length), its ends trimmed by the
+// margin so the edge's own triangles do not count, and no hit yet.
+RTCRayHit edge_ray(glm::vec3 p0, glm::vec3 dir, float length) {
+    RTCRayHit hit;
+    hit.ray.org_x = p0.x;
+    hit.ray.org_y = p0.y;
+    hit.ray.org_z = p0.z;
+    hit.ray.dir_x = dir.x;
+    hit.ray.dir_y = dir.y;
+    hit.ray.dir_z = dir.z;
+    hit.ray.tnear = edge_margin * length;
+    hit.ray.tfar = (1.0f - edge_margin) * length;
+    hit.ray.time = 0.0f;
+    hit.ray.mask = ~0u;
+    hit.ray.id = 0;
+    hit.ray.flags = 0;
+    hit.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+    hit.hit.primID = RTC_INVALID_GEOMETRY_ID;
+    hit.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+    return hit;
+}
+
 glm::vec3 load3(const float* p) {
     return {p[0], p[1], p[2]};
 }
@@ -367,22 +389,7 @@ Status CollisionDetector::check(std::span<const float> positions, FrameCollision
         ray.rest0 = load3(d.rest.data() + 3 * std::size_t{edge.v0});
         ray.rest1 = load3(d.rest.data() + 3 * std::size_t{edge.v1});
         ray.length = length;
-        RTCRayHit hit;
-        hit.ray.org_x = p0.x;
-        hit.ray.org_y = p0.y;
-        hit.ray.org_z = p0.z;
-        hit.ray.dir_x = dir.x;
-        hit.ray.dir_y = dir.y;
-        hit.ray.dir_z = dir.z;
-        hit.ray.tnear = edge_margin * length;
-        hit.ray.tfar = (1.0f - edge_margin) * length;
-        hit.ray.time = 0.0f;
-        hit.ray.mask = ~0u;
-        hit.ray.id = 0;
-        hit.ray.flags = 0;
-        hit.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-        hit.hit.primID = RTC_INVALID_GEOMETRY_ID;
-        hit.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+        RTCRayHit hit = edge_ray(p0, dir, length);
         rtcIntersect1(d.scene, &ray.base, &hit);
         if (ray.overflow) lost.fetch_add(ray.overflow, std::memory_order_relaxed);
         if (ray.count == 0) continue;
@@ -517,22 +524,7 @@ Result<std::uint64_t> CollisionDetector::trace_bare(std::span<const float> posit
         const glm::vec3 dir = (p1 - p0) / length;
         RTCIntersectContext context;
         rtcInitIntersectContext(&context);
-        RTCRayHit hit;
-        hit.ray.org_x = p0.x;
-        hit.ray.org_y = p0.y;
-        hit.ray.org_z = p0.z;
-        hit.ray.dir_x = dir.x;
-        hit.ray.dir_y = dir.y;
-        hit.ray.dir_z = dir.z;
-        hit.ray.tnear = edge_margin * length;
-        hit.ray.tfar = (1.0f - edge_margin) * length;
-        hit.ray.time = 0.0f;
-        hit.ray.mask = ~0u;
-        hit.ray.id = 0;
-        hit.ray.flags = 0;
-        hit.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-        hit.hit.primID = RTC_INVALID_GEOMETRY_ID;
-        hit.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+        RTCRayHit hit = edge_ray(p0, dir, length);
         rtcIntersect1(d.scene, &context, &hit);
         if (hit.hit.geomID != RTC_INVALID_GEOMETRY_ID) ++hits;
     }
