@@ -112,6 +112,17 @@ Result<WindSettings> WindArguments::settings() const {
     return wind;
 }
 
+Result<ClipInputs> prepare_clip_inputs(const TreeArguments& tree, const WindArguments& wind,
+                                       const ClipArguments& clip) {
+    if (Result<ClipFileKind> kind = clip_file_kind(clip.out); !kind) return kind.error();
+    Result<WindSettings> air = wind.settings();
+    if (!air) return air.error();
+    if (Result<GltfAnimationOptions> gltf = clip.gltf_options(); !gltf) return gltf.error();
+    Result<LoadedTree> loaded = load_tree_argument(tree);
+    if (!loaded) return loaded.error();
+    return ClipInputs{*air, std::move(loaded).value()};
+}
+
 ProgressBar::ProgressBar(bool quiet) : quiet_(quiet), terminal_(::isatty(STDERR_FILENO) != 0) {}
 
 void ProgressBar::operator()(const BakeProgress& progress) {

@@ -55,6 +55,15 @@ struct WindArguments {
     Result<WindSettings> settings() const;
 };
 
+/// What a bake command checks and loads before the long work: the output's form and the glTF
+/// options (so a bad --out or --encoding fails at once), the wind, and the tree.
+struct ClipInputs {
+    WindSettings wind;
+    LoadedTree tree;
+};
+Result<ClipInputs> prepare_clip_inputs(const TreeArguments& tree, const WindArguments& wind,
+                                       const ClipArguments& clip);
+
 /// Draws a bar on stderr when it is a terminal ("[#####.....] 50% 150/300 frames, 0.4 s, 0.4 s
 /// left"); elsewhere (logs, CI) a line at every tenth once the bake has taken a second.
 class ProgressBar {

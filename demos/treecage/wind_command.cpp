@@ -27,16 +27,10 @@ struct WindCommandArguments {
 int run_wind(const CLI::App& command, const WindCommandArguments& arguments) {
     using clock = std::chrono::steady_clock;
     const auto start = clock::now();
-    // Check what can be checked before the long work.
-    if (Result<ClipFileKind> kind = clip_file_kind(arguments.clip.out); !kind)
-        return report_error(command, kind.error().message);
-    Result<WindSettings> wind = arguments.wind.settings();
-    if (!wind) return report_error(command, wind.error().message);
-    if (Result<GltfAnimationOptions> gltf = arguments.clip.gltf_options(); !gltf)
-        return report_error(command, gltf.error().message);
-
-    Result<LoadedTree> loaded = load_tree_argument(arguments.tree);
-    if (!loaded) return report_error(command, loaded.error().message);
+    Result<ClipInputs> inputs = prepare_clip_inputs(arguments.tree, arguments.wind, arguments.clip);
+    if (!inputs) return report_error(command, inputs.error().message);
+    const WindSettings* wind = &inputs->wind;
+    const LoadedTree* loaded = &inputs->tree;
     const TreeModel& model = loaded->tree.model;
 
     WindClipSettings settings;
