@@ -22,6 +22,7 @@ struct WindCommandArguments {
     std::string collisions;  // report path, or empty
     bool collision_response = false;
     bool collision_leaves = false;
+    int collision_passes = CollisionSettings{}.iterations;
 };
 
 int run_wind(const CLI::App& command, const WindCommandArguments& arguments) {
@@ -49,6 +50,7 @@ int run_wind(const CLI::App& command, const WindCommandArguments& arguments) {
     settings.collisions.enabled = check_collisions;
     settings.collisions.response = arguments.collision_response;
     settings.collisions.include_leaves = arguments.collision_leaves;
+    settings.collisions.iterations = arguments.collision_passes;
 
     ProgressBar bar(arguments.clip.quiet);
     CollisionReport collisions(model.branches.size(), arguments.collision_leaves,
@@ -163,6 +165,12 @@ void add_wind_command(CLI::App& app, std::vector<Command>& commands) {
         "Check every frame for crossing branches (Embree), write the report, .json");
     command->add_flag("--collision-response", arguments->collision_response,
                       "Push crossing branches apart in the simulation");
+    command
+        ->add_option("--collision-passes", arguments->collision_passes,
+                     "With --collision-response: contact projection passes per frame (0 = forces "
+                     "only)")
+        ->check(CLI::Range(0, 16))
+        ->capture_default_str();
     command->add_flag("--collision-leaves", arguments->collision_leaves,
                       "Count leaves in the collision check");
     commands.push_back({command, [command, arguments] { return run_wind(*command, *arguments); }});

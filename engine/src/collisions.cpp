@@ -677,9 +677,95 @@ Result<CollisionResponse> CollisionResponse::create(const Binding& binding,
     response.hold_seconds_ = hold_seconds;
     response.held_.assign(3 * binding.control_count(), 0.0f);
     response.fresh_.assign(3 * binding.control_count(), 0.0f);
-    response.controls_.resize(binding.max_weights_per_vertex());
-    response.weights_.resize(binding.max_weights_per_vertex());
+    const std::size_t most = binding.max_weights_per_vertex();
+    response.controls_.resize(most);
+    response.weights_.resize(most);
+    response.controls_b_.resize(most);
+    response.weights_b_.resize(most);
+    response.merged_controls_.resize(2 * most);
+    response.merged_weights_.resize(2 * most);
     return response;
+}
+
+namespace {
+
+constexpr float max_projection_stretch = 4.0f;
+
+Status check_contacts(const FrameCollisions& frame, std::size_t vertex_count) {
+    for (const BranchContact& c : frame.contacts)
+        if (c.vertex_a >= vertex_count || c.vertex_b >= vertex_count || !std::isfinite(c.depth) ||
+            !std::isfinite(c.normal.x) || !std::isfinite(c.normal.y) || !std::isfinite(c.normal.z))
+            return error("collision response: contact of branches ", c.branch_a, " and ",
+                         c.branch_b, " has a vertex out of range or a non-finite value");
+    return ok_status();
+}
+
+}  // namespace
+
+Result<std::size_t> CollisionResponse::project(const FrameCollisions& frame,
+                                               std::span<const float> inverse_mass, float margin,
+                                               std::span<float> controls,
+                                               std::span<float> velocities) {
+    const std::size_t control_count = binding_->control_count();
+    if (inverse_mass.size() != control_count || controls.size() != 3 * control_count ||
+        velocities.size() != 3 * control_count)
+        return error("collision response: project needs ", control_count, " inverse masses and ",
+                     3 * control_count, " floats of controls and of velocities (got ",
+                     inverse_mass.size(), ", ", controls.size(), ", ", velocities.size(), ")");
+    if (!std::isfinite(margin) || margin < 0.0f)
+        return error("collision response: separation margin ", margin, " must be finite and ≥ 0");
+    if (Status s = check_contacts(frame, binding_->vertex_count()); !s) return s.error();
+    std::size_t applied = 0;
+    for (const BranchContact& c : frame.contacts) {
+        const float normal_length = glm::length(c.normal);
+        if (!(normal_length > 0.5f)) continue;  // no direction to push along
+        const glm::vec3 n = c.normal / normal_length;
+        // g = W_a − W_b over the union of the two vertices' controls.
+        const std::size_t count_a = binding_->vertex_weights(c.vertex_a, controls_, weights_);
+        const std::size_t count_b = binding_->vertex_weights(c.vertex_b, controls_b_, weights_b_);
+        std::size_t count = 0;
+        for (std::size_t i = 0; i < count_a; ++i) {
+            merged_controls_[count] = controls_[i];
+            merged_weights_[count++] = weights_[i];
+        }
+        for (std::size_t i = 0; i < count_b; ++i) {
+            std::size_t j = 0;
+            while (j < count && merged_controls_[j] != controls_b_[i])
+                ++j;
+            if (j == count) {
+                merged_controls_[count] = controls_b_[i];
+                merged_weights_[count++] = 0.0f;
+            }
+            merged_weights_[j] -= weights_b_[i];
+        }
+        float metric = 0.0f, approach = 0.0f, largest = 0.0f;
+        for (std::size_t j = 0; j < count; ++j) {
+            const std::uint32_t k = merged_controls_[j];
+            const float g = merged_weights_[j];
+            metric += inverse_mass[k] * g * g;
+            largest = std::max(largest, inverse_mass[k] * std::abs(g));
+            approach += g * glm::dot(load3(&velocities[3 * std::size_t{k}]), n);
+        }
+        if (!(metric > 0.0f) || !(largest > 0.0f)) continue;
+        // No control moves by more than max_projection_stretch × the separation: a pair that
+        // the controls can barely pull apart is pushed part of the way (the next pass goes on).
+        const float separation = c.depth + margin;
+        const float lambda =
+            std::min(separation / metric, max_projection_stretch * separation / largest);
+        const float mu = approach < 0.0f ? std::min(-approach / metric,
+                                                    max_projection_stretch * -approach / largest)
+                                         : 0.0f;
+        for (std::size_t j = 0; j < count; ++j) {
+            const std::size_t k = merged_controls_[j];
+            const float scale = inverse_mass[k] * merged_weights_[j];
+            for (int axis = 0; axis < 3; ++axis) {
+                controls[3 * k + axis] += scale * lambda * n[axis];
+                velocities[3 * k + axis] += scale * mu * n[axis];
+            }
+        }
+        ++applied;
+    }
+    return applied;
 }
 
 void CollisionResponse::reset() {
@@ -693,12 +779,7 @@ Status CollisionResponse::forces(const FrameCollisions& frame, double seconds,
                      " cage vertices (", held_.size(), " expected)");
     if (!std::isfinite(seconds) || seconds < 0.0)
         return error("collision response: a frame of ", seconds, " s");
-    for (const BranchContact& c : frame.contacts)
-        if (c.vertex_a >= binding_->vertex_count() || c.vertex_b >= binding_->vertex_count() ||
-            !std::isfinite(c.depth) || !std::isfinite(c.normal.x) || !std::isfinite(c.normal.y) ||
-            !std::isfinite(c.normal.z))
-            return error("collision response: contact of branches ", c.branch_a, " and ",
-                         c.branch_b, " has a vertex out of range or a non-finite value");
+    if (Status s = check_contacts(frame, binding_->vertex_count()); !s) return s;
     const float fade =
         hold_seconds_ > 0.0f ? static_cast<float>(std::exp(-seconds / hold_seconds_)) : 0.0f;
     std::fill(fresh_.begin(), fresh_.end(), 0.0f);

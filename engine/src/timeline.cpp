@@ -373,9 +373,38 @@ Result<BakedClip> bake_wind_clip(const TreeModel& model, const WindClipSettings&
     std::vector<float> force(check.response ? timeline->controls().size() : 0);
     // The response's look-ahead: the last frame's positions and the extrapolated mesh.
     std::vector<float> previous(check.response ? floats : 0), predicted(previous.size());
+    if (check.iterations < 0 || check.iterations > 16)
+        return error(where, ".collisions.iterations = ", check.iterations,
+                     " is out of range [0, 16]");
+    if (!std::isfinite(check.separation_margin) || check.separation_margin < 0.0f ||
+        check.separation_margin > 1.0f)
+        return error(where, ".collisions.separation_margin = ", check.separation_margin,
+                     " m is out of range [0, 1]");
+    // Projection: the state to move, and each cage vertex's inverse mass (0 when clamped).
+    const int iterations = check.response ? check.iterations : 0;
+    std::vector<float> state(iterations > 0 ? timeline->controls().size() : 0),
+        velocities(state.size()), inverse_mass(state.size() / 3);
+    const std::span<const float> masses = timeline->spring_model().vertex_masses();
+    for (std::size_t k = 0; k < inverse_mass.size(); ++k)
+        inverse_mass[k] = masses[k] > 0.0f ? 1.0f / masses[k] : 0.0f;
     auto after_frame = [&](std::uint64_t f, double time) -> Status {
         const std::span<const float> positions = timeline->positions();
         if (Status s = detector->check(positions, frame); !s) return s;
+        // Project the contacts apart, deform again, check again: the frame kept is the last.
+        for (int pass = 0; pass < iterations && !frame.contacts.empty(); ++pass) {
+            SpringSimulation& simulation = timeline->simulation();
+            const std::span<const float> shown = timeline->controls();
+            std::copy(shown.begin(), shown.end(), state.begin());
+            std::copy(simulation.velocities().begin(), simulation.velocities().end(),
+                      velocities.begin());
+            Result<std::size_t> applied =
+                response->project(frame, inverse_mass, check.separation_margin, state, velocities);
+            if (!applied) return applied.error();
+            if (*applied == 0) break;
+            if (Status s = simulation.set_state(state, velocities); !s) return s;
+            if (Status s = timeline->recompute_frame(); !s) return s;
+            if (Status s = detector->check(timeline->positions(), frame); !s) return s;
+        }
         if (Status s = report.add_frame(f, time, frame); !s) return s;
         if (!response) return ok_status();
         ahead.contacts.clear();

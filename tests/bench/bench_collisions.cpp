@@ -179,11 +179,22 @@ int main(int argc, char** argv) {
         }
     const double samples = static_cast<double>(plain->frame_count * tips.size());
     std::printf(
-        "response (strength %.1f, hold %.2f s, look-ahead %.1f frames), same storm and "
-        "seed:\n",
+        "response (projection: %d passes, margin %.3f m; forces: strength %.1f, hold %.2f s, "
+        "look-ahead %.1f frames), same storm and seed:\n",
+        respond.collisions.iterations, static_cast<double>(respond.collisions.separation_margin),
         static_cast<double>(respond.collisions.strength),
         static_cast<double>(respond.collisions.hold_seconds),
         static_cast<double>(respond.collisions.lookahead_frames));
+    const auto contact_count = [](const CollisionReport& r) {
+        std::size_t n = 0;
+        for (const CollisionReport::Frame& f : r.frames())
+            n += f.contacts.size();
+        return n;
+    };
+    std::printf("  contacts over the clip: %zu without, %zu with\n", contact_count(without),
+                contact_count(with));
+    std::printf("  bake with collision checks: %.2f s without the response, %.2f s with\n",
+                plain->timings.total_seconds, pushed->timings.total_seconds);
     std::printf("  frames with collisions: %llu of %llu without, %llu with (goal: -90%%)\n",
                 static_cast<unsigned long long>(without.frames_with_collisions()),
                 static_cast<unsigned long long>(without.frame_count()),

@@ -132,6 +132,14 @@ struct CollisionSettings {
     /// its last frame's motion, so it pushes before the surfaces meet. 0 = react to contacts
     /// only. [0, 10]
     float lookahead_frames = 2.0f;
+    /// Contact projection: after a frame's check, each contact moves the cage vertices that
+    /// carry its two vertices apart (CollisionResponse::project: the smallest change of the
+    /// controls, weighted by inverse mass, that separates them along the contact normal by
+    /// depth + separation_margin, and that stops their approach), the frame is deformed and
+    /// checked again, up to this many times. 0 = forces only. [0, 16]
+    int iterations = 8;
+    /// Extra distance a projection separates a pair by, beyond its measured depth [m], ≥ 0.
+    float separation_margin = 0.005f;
 };
 
 /// One branch pair over a clip.
@@ -225,6 +233,20 @@ public:
     /// range. Allocates nothing.
     Status forces(const FrameCollisions& frame, double seconds, std::span<float> force);
 
+    /// Contact projection (position-based, as in PBD): for each contact, the smallest change of
+    /// the controls under the inverse-mass metric that moves vertex_a away from vertex_b along
+    /// the normal by depth + margin, with g_k = W_ak − W_bk the difference of the two vertices'
+    /// binding weights (a control moving both alike does not separate them):
+    /// Δc_k = m_k⁻¹ g_k (depth + margin) n / Σ_j m_j⁻¹ g_j², and the same for the velocities so
+    /// that the pair no longer approaches along n (inelastic: a receding pair is left alone).
+    /// controls, velocities: #K×3, updated in place; inverse_mass: #K (0 for clamped vertices).
+    /// A contact whose vertices the controls cannot pull apart (Σ m⁻¹ g² ≈ 0) is skipped.
+    /// Returns the contacts applied. Errors: wrong sizes, a contact's vertex out of range or a
+    /// non-finite value, a negative margin. Allocates nothing.
+    Result<std::size_t> project(const FrameCollisions& frame, std::span<const float> inverse_mass,
+                                float margin, std::span<float> controls,
+                                std::span<float> velocities);
+
     /// Back to no force.
     void reset();
 
@@ -237,6 +259,10 @@ private:
     std::vector<float> fresh_;  // #K×3, this frame's pushes
     std::vector<std::uint32_t> controls_;
     std::vector<float> weights_;
+    std::vector<std::uint32_t> controls_b_;  // project(): vertex_b's, and the merged difference
+    std::vector<float> weights_b_;
+    std::vector<std::uint32_t> merged_controls_;
+    std::vector<float> merged_weights_;
 };
 
 }  // namespace treecage

@@ -66,6 +66,10 @@ public:
     /// collision response), held until set again; empty = none. Errors: a wrong size, a
     /// non-finite value. Allocates only the first time.
     Status set_external_force(std::span<const float> force);
+    /// Recomputes the current frame (controls, cage positions, mesh positions and normals)
+    /// from the simulation's state, e.g. after simulation().set_state() moved it. Allocates
+    /// nothing.
+    Status recompute_frame() { return compute_frame(); }
     /// The time the last advance_to() / simulate_to() reached [s] (0 after create()).
     double time() const;
 
