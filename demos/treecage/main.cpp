@@ -56,6 +56,15 @@ int main(int argc, char** argv) {
         std::string where = "treecage";
         for (const CLI::App* sub : app.get_subcommands())
             where += " " + sub->get_name();
+        if (app.get_subcommands().empty() && argc > 1 && argv[1][0] != '-') {
+            // A word that is no command: name it and the commands there are.
+            std::string names;
+            for (const Command& command : commands)
+                names += (names.empty() ? "" : ", ") + command.app->get_name();
+            std::cerr << "treecage: error: unknown command '" << argv[1]
+                      << "' (the commands: " << names << ")\nRun 'treecage --help' for more.\n";
+            return exit_usage;
+        }
         std::cerr << where << ": error: " << error.what() << "\nRun '" << where
                   << " --help' for the options.\n";
         return exit_usage;
