@@ -3,6 +3,7 @@
 // library calls a game-engine pipeline would make, in order, with nothing else around them.
 
 #include <cstdio>
+#include <memory>
 #include <string>
 
 #include <CLI/CLI.hpp>
@@ -40,17 +41,18 @@ int main(int argc, char** argv) {
     wind.duration_seconds = seconds;
     wind.fps = fps;
     wind.wind = WindSettings::strong();
-    Result<BakedClip> clip = bake_wind_clip(*model, wind);
+    // 2. The binding the clip was baked with, handed out by the bake, gives the cage encoding
+    // its targets.
+    std::unique_ptr<Binding> binding;
+    Result<BakedClip> clip = bake_wind_clip(*model, wind, {}, nullptr, &binding);
     if (!clip) return fail(clip.error());
-    // 2. The binding the clip was baked with gives the cage encoding its targets.
-    Result<Binding> binding = build_wind_clip_binding(*model, wind);
-    if (!binding) return fail(binding.error());
     // 3. Export.
     Result<GltfEncoding> chosen = parse_gltf_encoding(encoding);
     if (!chosen) return fail(chosen.error());
     GltfAnimationOptions options;
     options.encoding = *chosen;
-    Result<GltfAnimationReport> report = save_animated_gltf(*model, *clip, &*binding, out, options);
+    Result<GltfAnimationReport> report =
+        save_animated_gltf(*model, *clip, binding.get(), out, options);
     if (!report) return fail(report.error());
 
     std::printf("baked %llu frames of %zu vertices in %.2f s\n",

@@ -55,21 +55,18 @@ int run_wind(const CLI::App& command, const WindCommandArguments& arguments) {
     ProgressBar bar(arguments.clip.quiet);
     CollisionReport collisions(model.branches.size(), arguments.collision_leaves,
                                arguments.collision_response);
+    // The glTF cage encoding builds its targets from the binding the clip was baked with.
+    const bool cage_encoding = clip_file_kind(arguments.clip.out).ok() &&
+                               *clip_file_kind(arguments.clip.out) == ClipFileKind::gltf &&
+                               arguments.clip.encoding == "cage";
+    std::unique_ptr<Binding> binding;
     Result<BakedClip> clip = bake_wind_clip(
-        model, settings, [&bar](const BakeProgress& p) { bar(p); }, &collisions);
+        model, settings, [&bar](const BakeProgress& p) { bar(p); }, &collisions,
+        cage_encoding ? &binding : nullptr);
     bar.finish();
     if (!clip) return report_error(command, clip.error().message);
 
     const auto write_start = clock::now();
-    // The glTF cage encoding builds its targets from the binding the clip was baked with.
-    std::unique_ptr<Binding> binding;
-    if (clip_file_kind(arguments.clip.out).ok() &&
-        *clip_file_kind(arguments.clip.out) == ClipFileKind::gltf &&
-        arguments.clip.encoding == "cage") {
-        Result<Binding> built = build_wind_clip_binding(model, settings);
-        if (!built) return report_error(command, built.error().message);
-        binding = std::make_unique<Binding>(std::move(built).value());
-    }
     // The small files first; the clip last. A failure takes back what was written.
     OutputFiles outputs;
     if (!arguments.clip.picture.empty()) {

@@ -304,8 +304,8 @@ Status Timeline::compute_frame() {
 }
 
 Result<BakedClip> bake_wind_clip(const TreeModel& model, const WindClipSettings& settings,
-                                 const BakeProgressCallback& progress,
-                                 CollisionReport* collisions) {
+                                 const BakeProgressCallback& progress, CollisionReport* collisions,
+                                 std::unique_ptr<Binding>* binding) {
     const Clock::time_point started = Clock::now();
     const char* where = "wind clip";
     if (Status s = check_seconds(where, "duration_seconds", settings.duration_seconds, 0.0,
@@ -342,9 +342,12 @@ Result<BakedClip> bake_wind_clip(const TreeModel& model, const WindClipSettings&
         !s)
         return s.error();
     if (Status s = timeline->simulate_to(settings.warmup_seconds); !s) return s.error();
-    if (!settings.collisions.enabled)
-        return record(*timeline, ClipKind::wind, settings.fps, settings.warmup_seconds, frames,
-                      progress, started);
+    if (!settings.collisions.enabled) {
+        Result<BakedClip> clip = record(*timeline, ClipKind::wind, settings.fps,
+                                        settings.warmup_seconds, frames, progress, started);
+        if (clip && binding) *binding = timeline->release_binding();
+        return clip;
+    }
 
     // Collisions: check each frame after its deformation; the response pushes on the next steps.
     const CollisionSettings& check = settings.collisions;
@@ -437,6 +440,7 @@ Result<BakedClip> bake_wind_clip(const TreeModel& model, const WindClipSettings&
         record(*timeline, ClipKind::wind, settings.fps, settings.warmup_seconds, frames, progress,
                started, after_frame);
     if (clip && collisions) *collisions = std::move(report);
+    if (clip && binding) *binding = timeline->release_binding();
     return clip;
 }
 

@@ -8,6 +8,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <vector>
 
 #include "test_support.hpp"
@@ -78,6 +79,33 @@ TEST(Timeline, AWindBakeHoldsEveryFrameAndItsControls) {
             moved = std::max(moved, double(std::abs(baked[i] - clip->frame_positions(f - 1)[i])));
     }
     EXPECT_GT(moved, 1e-5);
+}
+
+TEST(Timeline, AWindBakeHandsOutTheBindingItDeformedWith) {
+    const TreeModel model = test::small_tree();
+    WindClipSettings settings = short_wind_clip();
+    settings.global_weight = 0.35f;  // not the default: the binding must be the bake's own
+    settings.rig.segments = 2;
+    std::unique_ptr<Binding> binding;
+    const Result<BakedClip> clip = bake_wind_clip(model, settings, {}, nullptr, &binding);
+    ASSERT_TRUE(clip.ok()) << clip.error().message;
+    ASSERT_NE(binding, nullptr);
+    EXPECT_EQ(binding->vertex_count(), model.mesh.vertex_count());
+    EXPECT_EQ(3 * binding->control_count(), clip->frame_controls(0).size());
+    // The clip's positions are exactly this binding's deformation of the clip's controls.
+    std::vector<float> positions(3 * model.mesh.vertex_count());
+    for (std::size_t f : {std::size_t{0}, clip->frame_count - 1}) {
+        DeformJob job{binding.get(), clip->frame_controls(f), positions, {}, 1};
+        ASSERT_TRUE(job.Run().ok());
+        const std::span<const float> baked = clip->frame_positions(f);
+        for (std::size_t i = 0; i < positions.size(); ++i)
+            ASSERT_EQ(positions[i], baked[i]) << "frame " << f << ", float " << i;
+    }
+    // And the same as the one rebuilt from the settings.
+    Result<Binding> rebuilt = build_wind_clip_binding(model, settings);
+    ASSERT_TRUE(rebuilt.ok());
+    EXPECT_EQ(rebuilt->control_count(), binding->control_count());
+    EXPECT_EQ(rebuilt->frame_traffic_bytes(false), binding->frame_traffic_bytes(false));
 }
 
 TEST(Timeline, ALiveTimelineGivesTheBakedFrames) {

@@ -81,6 +81,9 @@ public:
     const TimelineSettings& settings() const { return settings_; }
     const CageRig& rig() const { return rig_; }
     const Binding& binding() const { return *binding_; }
+    /// Hands the binding over; the timeline must not be used afterwards (for a bake that is
+    /// done with it).
+    std::unique_ptr<Binding> release_binding() { return std::move(binding_); }
     const SpringModel& spring_model() const { return *spring_model_; }
     SpringSimulation& simulation() { return *simulation_; }
     const WindField& wind() const { return *wind_; }
@@ -158,9 +161,13 @@ struct GrowthClipSettings {
 /// what in the tree is wrong. `progress` may be empty. With settings.collisions.enabled every
 /// frame is checked (CollisionDetector) and, if `collisions` is not null, the clip's report is
 /// written there; with collisions.response the contacts push back on the next frames' steps.
+/// If `binding` is not null it receives the binding the clip was deformed with (the clip's
+/// positions are rest + W·controls with its weights W; the glTF cage encoding needs it), so
+/// that nobody builds it twice.
 Result<BakedClip> bake_wind_clip(const TreeModel& model, const WindClipSettings& settings,
                                  const BakeProgressCallback& progress = {},
-                                 CollisionReport* collisions = nullptr);
+                                 CollisionReport* collisions = nullptr,
+                                 std::unique_ptr<Binding>* binding = nullptr);
 
 /// Bakes a growth clip: frame f at f/fps, from the trunk stub at t = 0 to the full tree at
 /// growth_seconds and on to growth_seconds + settle_seconds (the last frame). Errors as
