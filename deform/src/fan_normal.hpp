@@ -35,6 +35,9 @@ inline constexpr std::uint32_t block_slot_mask = ~(uniform_block_bit | stencil_b
 /// [c·deform_chunk_blocks, (c + 1)·deform_chunk_blocks). A block's normals are computed with its
 /// chunk's positions when it reads no vertex of another chunk (see Binding's block reach).
 inline constexpr std::size_t deform_chunk_blocks = 2048;
+/// Inside a chunk the deformer computes positions and normals in batches of this many blocks
+/// (2048 vertices: their positions, 24 KiB, stay in the cache until their normals are done).
+inline constexpr std::size_t deform_batch_blocks = 256;
 /// A block's reach when it reads a vertex of another chunk.
 inline constexpr std::uint32_t foreign_reach = 0xffffffffu;
 
@@ -75,13 +78,34 @@ inline std::uint32_t uniform_entry(std::uint32_t lane0_entry, std::size_t lane0_
 using Lanes8 = float __attribute__((vector_size(32)));
 using Mask8 = std::int32_t __attribute__((vector_size(32)));
 
-/// Frames of one block: tangent, bitangent, normal per lane, and whether the lane has one.
+/// Frames of one block in registers: tangent, bitangent, normal per lane, and whether the lane
+/// has one (−1, all ones, or 0). What block_frames and stencil_frames compute; inlined into their
+/// callers, it never touches memory.
+struct Frame8 {
+    Lanes8 tx, ty, tz, bx, by, bz, nx, ny, nz;
+    Mask8 valid;
+};
+
+/// Frames of one block in memory (the binding's view of a Frame8).
 struct FrameBlock {
     float tx[frame_lanes], ty[frame_lanes], tz[frame_lanes];
     float bx[frame_lanes], by[frame_lanes], bz[frame_lanes];
     float nx[frame_lanes], ny[frame_lanes], nz[frame_lanes];
     std::int32_t valid[frame_lanes];  ///< −1 (all ones) or 0
 };
+
+inline void store_frames(const Frame8& in, FrameBlock& out) {
+    std::memcpy(out.tx, &in.tx, sizeof out.tx);
+    std::memcpy(out.ty, &in.ty, sizeof out.ty);
+    std::memcpy(out.tz, &in.tz, sizeof out.tz);
+    std::memcpy(out.bx, &in.bx, sizeof out.bx);
+    std::memcpy(out.by, &in.by, sizeof out.by);
+    std::memcpy(out.bz, &in.bz, sizeof out.bz);
+    std::memcpy(out.nx, &in.nx, sizeof out.nx);
+    std::memcpy(out.ny, &in.ny, sizeof out.ny);
+    std::memcpy(out.nz, &in.nz, sizeof out.nz);
+    std::memcpy(out.valid, &in.valid, sizeof out.valid);
+}
 
 /// The neighbours of one row: positions, and 1 for a neighbour / 0 for a fan start.
 struct Row {
@@ -103,34 +127,21 @@ inline void gather_row(const float* positions, const std::uint32_t* entries, Row
     }
 }
 
-/// Uniform row: lane l's neighbour is vertex first_vertex + l + offset.
-inline void gather_uniform_row(const float* positions, std::uint32_t entry,
-                               std::size_t first_vertex, Row& row) {
-    const std::ptrdiff_t offset = std::int32_t(entry) >> 1;
-    const float* q = positions + 3 * (std::ptrdiff_t(first_vertex) + offset);
-    float x[frame_lanes], y[frame_lanes], z[frame_lanes];
-    for (int l = 0; l < frame_lanes; ++l) {
-        x[l] = q[3 * l];
-        y[l] = q[3 * l + 1];
-        z[l] = q[3 * l + 2];
-    }
-    std::memcpy(&row.x, x, sizeof x);
-    std::memcpy(&row.y, y, sizeof y);
-    std::memcpy(&row.z, z, sizeof z);
-    row.open = Lanes8{} + (entry & 1u ? 0.0f : 1.0f);
-}
-
 /// The positions of lanes first_vertex + l, clamped to last_vertex (portable loads).
 inline void own_positions(const float* positions, std::size_t first_vertex, std::size_t last_vertex,
                           Row& own) {
+    float x[frame_lanes], y[frame_lanes], z[frame_lanes];
     for (int l = 0; l < frame_lanes; ++l) {
         const std::size_t v = first_vertex + std::size_t(l) < last_vertex
                                   ? first_vertex + std::size_t(l)
                                   : last_vertex;
-        own.x[l] = positions[3 * v];
-        own.y[l] = positions[3 * v + 1];
-        own.z[l] = positions[3 * v + 2];
+        x[l] = positions[3 * v];
+        y[l] = positions[3 * v + 1];
+        z[l] = positions[3 * v + 2];
     }
+    std::memcpy(&own.x, x, sizeof x);
+    std::memcpy(&own.y, y, sizeof y);
+    std::memcpy(&own.z, z, sizeof z);
 }
 
 /// For each lane l (vertex first_vertex + l, clamped to last_vertex): n along
@@ -143,7 +154,7 @@ inline void own_positions(const float* positions, std::size_t first_vertex, std:
 /// -fmath-errno). Vectors go by reference: passing 32-byte vectors by value would change the
 /// ABI between the AVX and the portable code.
 template <class Own, class Gather, class InverseSqrt>
-inline void block_frames(std::uint32_t slots, FrameBlock& f, Own own, Gather gather,
+inline void block_frames(std::uint32_t slots, Frame8& f, Own own, Gather gather,
                          InverseSqrt inverse_sqrt) {
     Row p;
     own(p);
@@ -179,17 +190,16 @@ inline void block_frames(std::uint32_t slots, FrameBlock& f, Own own, Gather gat
     Lanes8 t_scale;
     inverse_sqrt(t_squared, t_scale);
     const Lanes8 sx = tx * t_scale, sy = ty * t_scale, sz = tz * t_scale;
-    const Lanes8 bx = my * sz - mz * sy, by = mz * sx - mx * sz, bz = mx * sy - my * sx;
-    std::memcpy(f.tx, &sx, sizeof sx);
-    std::memcpy(f.ty, &sy, sizeof sy);
-    std::memcpy(f.tz, &sz, sizeof sz);
-    std::memcpy(f.bx, &bx, sizeof bx);
-    std::memcpy(f.by, &by, sizeof by);
-    std::memcpy(f.bz, &bz, sizeof bz);
-    std::memcpy(f.nx, &mx, sizeof mx);
-    std::memcpy(f.ny, &my, sizeof my);
-    std::memcpy(f.nz, &mz, sizeof mz);
-    std::memcpy(f.valid, &valid, sizeof valid);
+    f.tx = sx;
+    f.ty = sy;
+    f.tz = sz;
+    f.bx = my * sz - mz * sy;
+    f.by = mz * sx - mx * sz;
+    f.bz = mx * sy - my * sx;
+    f.nx = mx;
+    f.ny = my;
+    f.nz = mz;
+    f.valid = valid;
 }
 
 /// The four-neighbour stencil of a regular vertex (one closed fan of an even number of
@@ -197,16 +207,16 @@ inline void block_frames(std::uint32_t slots, FrameBlock& f, Own own, Gather gat
 /// lane's neighbours a, b, c, d; t along the chord a − b, n along (a − b) × (c − d), b = n × t.
 /// One cross product from four rows instead of one per fan entry; the chord is orthogonal to n
 /// by construction, so it needs no projection. A lane is invalid when the chords are (nearly)
-/// parallel. gather and inverse_sqrt as for block_frames.
-template <class Gather, class InverseSqrt>
-inline void stencil_frames(FrameBlock& f, Gather gather, InverseSqrt inverse_sqrt) {
-    Row a, b;
-    gather(0, a);
-    gather(1, b);
-    const Lanes8 ex = a.x - b.x, ey = a.y - b.y, ez = a.z - b.z;
-    gather(2, a);
-    gather(3, b);
-    const Lanes8 gx = a.x - b.x, gy = a.y - b.y, gz = a.z - b.z;
+/// parallel. chord(j, row) fills row.x, .y, .z with row 2j's neighbours minus row 2j + 1's (the
+/// caller may subtract before it de-interleaves: the same element-wise differences);
+/// inverse_sqrt as for block_frames.
+template <class Chord, class InverseSqrt>
+inline void stencil_frames(Frame8& f, Chord chord, InverseSqrt inverse_sqrt) {
+    Row e, g;
+    chord(0, e);
+    chord(1, g);
+    const Lanes8 ex = e.x, ey = e.y, ez = e.z;
+    const Lanes8 gx = g.x, gy = g.y, gz = g.z;
     const Lanes8 nx = ey * gz - ez * gy, ny = ez * gx - ex * gz, nz = ex * gy - ey * gx;
     const Lanes8 n_squared = nx * nx + ny * ny + nz * nz;
     const Lanes8 e_squared = ex * ex + ey * ey + ez * ez;
@@ -218,24 +228,23 @@ inline void stencil_frames(FrameBlock& f, Gather gather, InverseSqrt inverse_sqr
     inverse_sqrt(e_squared, e_scale);
     const Lanes8 mx = nx * n_scale, my = ny * n_scale, mz = nz * n_scale;
     const Lanes8 sx = ex * e_scale, sy = ey * e_scale, sz = ez * e_scale;
-    const Lanes8 bx = my * sz - mz * sy, by = mz * sx - mx * sz, bz = mx * sy - my * sx;
-    std::memcpy(f.tx, &sx, sizeof sx);
-    std::memcpy(f.ty, &sy, sizeof sy);
-    std::memcpy(f.tz, &sz, sizeof sz);
-    std::memcpy(f.bx, &bx, sizeof bx);
-    std::memcpy(f.by, &by, sizeof by);
-    std::memcpy(f.bz, &bz, sizeof bz);
-    std::memcpy(f.nx, &mx, sizeof mx);
-    std::memcpy(f.ny, &my, sizeof my);
-    std::memcpy(f.nz, &mz, sizeof mz);
-    std::memcpy(f.valid, &valid, sizeof valid);
+    f.tx = sx;
+    f.ty = sy;
+    f.tz = sz;
+    f.bx = my * sz - mz * sy;
+    f.by = mz * sx - mx * sz;
+    f.bz = mx * sy - my * sx;
+    f.nx = mx;
+    f.ny = my;
+    f.nz = mz;
+    f.valid = valid;
 }
 
-/// The frames of the frame_lanes vertices of one block (defined in deform_job.cpp). slots: the
-/// row count, with uniform_block_bit for a uniform block and stencil_block_bit for a stencil
-/// block (four rows, entries without fan_start_bit). AVX2 (with its hardware gather for
-/// general rows) when the processor has it, checked once; else SSE. The same operations per
-/// lane on every path, hence the same bits. positions: #V×3, vertex_count ≥ 1 and
+/// The frames of the frame_lanes vertices of one block (defined in deform_job.cpp, with the
+/// deformer's own code: at rest the deformer finds exactly these). slots: the row count, with
+/// uniform_block_bit for a uniform block and stencil_block_bit for a stencil block (four rows,
+/// entries without fan_start_bit). AVX2 when the processor has it (checked once), else SSE: the
+/// same operations per lane, hence the same bits. positions: #V×3, vertex_count ≥ 1 and
 /// 3·vertex_count < 2³¹.
 void surface_frames(const float* positions, const std::uint32_t* entries, std::uint32_t slots,
                     std::size_t first_vertex, std::size_t vertex_count, FrameBlock& frames);

@@ -160,7 +160,7 @@ struct Frame {
 };
 
 Frame run(const Binding& binding, std::span<const float> controls, int threads,
-          bool with_normals = true) {
+          bool with_normals = true, DeformPath path = DeformPath::best) {
     Frame frame;
     frame.positions.assign(3 * binding.vertex_count(), -1.0f);
     if (with_normals) frame.normals.assign(3 * binding.vertex_count(), -1.0f);
@@ -170,9 +170,14 @@ Frame run(const Binding& binding, std::span<const float> controls, int threads,
     job.positions = frame.positions;
     job.normals = frame.normals;
     job.threads = threads;
+    job.path = path;
     const Status status = job.Run();
     EXPECT_TRUE(status) << status.error().message;
     return frame;
+}
+
+bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
+    return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
 }
 
 glm::vec3 at(const std::vector<float>& a, std::size_t v) {
@@ -597,6 +602,74 @@ TEST(DeformJob, NormalsOfAnAffinelyMappedSphereFollowCofactor) {
     const Frame one = run(binding, controls, 1), three = run(binding, controls, 3);
     EXPECT_EQ(one.normals, three.normals);
     EXPECT_EQ(one.positions, three.positions);
+}
+
+// Every DeformPath on 1 and 2 threads gives the same bits, positions and normals. The plain
+// reference path computes every normal from the finished positions array with the baseline
+// instructions; the best path interleaves positions and normals in batches and moves the data
+// with AVX2. The meshes cover every kind of normal block (four-neighbour stencil and fans, rows
+// at uniform offsets and gathered rows), several chunks of 16384 vertices (blocks that read
+// across a chunk's end), and a last block with fewer than 8 vertices.
+TEST(DeformJob, EveryPathGivesTheSameBits) {
+    const Mesh long_tube = tube(37, 1101, 0.5f, 40.0f);
+    ASSERT_GT(long_tube.vertex_count(), 2u * 16384u);
+    ASSERT_NE(long_tube.vertex_count() % Binding::lanes, 0u);
+    const Binding tube_binding = bind_in_box(long_tube);
+    const TreeModel model = apple(0.3f);
+    ASSERT_NE(model.mesh.vertex_count() % Binding::lanes, 0u);
+    const Binding tree_binding = bind(model.mesh, model, 2, 1, 0.2f);
+    const Mesh sphere = icosphere(3);
+    const Binding sphere_binding = bind_in_box(sphere);
+    const std::tuple<const char*, const Binding*, const Mesh*, float> cases[] = {
+        {"tube", &tube_binding, &long_tube, 40.0f},
+        {"apple", &tree_binding, &model.mesh, tree_height(model)},
+        {"icosphere", &sphere_binding, &sphere, 2.0f}};
+    for (const auto& [name, binding, mesh, size] : cases) {
+        // Every cage vertex moved on its own: not an affine map.
+        const std::vector<float> controls = busy_controls(*binding, size);
+        const Frame reference = run(*binding, controls, 1, true, DeformPath::reference);
+        for (DeformPath path : {DeformPath::best, DeformPath::portable, DeformPath::reference})
+            for (int threads : {1, 2}) {
+                const Frame frame = run(*binding, controls, threads, true, path);
+                EXPECT_TRUE(same_bits(frame.positions, reference.positions))
+                    << name << ", path " << int(path) << ", " << threads << " threads";
+                EXPECT_TRUE(same_bits(frame.normals, reference.normals))
+                    << name << ", path " << int(path) << ", " << threads << " threads";
+            }
+        // The normals did turn (the comparison is not between rest normals), and stay unit.
+        float turned = 0.0f, off_unit = 0.0f;
+        for (std::size_t v = 0; v < mesh->vertex_count(); ++v) {
+            turned = std::max(turned, angle_degrees(at(reference.normals, v), mesh->normals[v]));
+            off_unit = std::max(off_unit, std::abs(glm::length(at(reference.normals, v)) - 1.0f));
+        }
+        EXPECT_GT(turned, 5.0f) << name;
+        EXPECT_LT(off_unit, 1e-5f) << name;
+    }
+}
+
+// The normals' stores depend on the output's alignment (streamed in 32- or 16-byte pieces, or
+// plain stores); the values must not.
+TEST(DeformJob, NormalsDoNotDependOnTheOutputsAlignment) {
+    const Mesh mesh = tube(24, 61, 1.0f, 6.0f);
+    const Binding binding = bind_in_box(mesh);
+    const std::vector<float> controls = busy_controls(binding, 6.0f);
+    const Frame expected = run(binding, controls, 1, true, DeformPath::reference);
+    std::vector<float> storage(expected.normals.size() + 8), positions(expected.positions.size());
+    for (std::size_t offset = 0; offset < 8; ++offset) {
+        DeformJob job;
+        job.binding = &binding;
+        job.controls = controls;
+        job.positions = positions;
+        job.normals = std::span<float>(storage).subspan(offset, expected.normals.size());
+        job.threads = 1;
+        ASSERT_TRUE(job.Run());
+        EXPECT_EQ(std::memcmp(job.normals.data(), expected.normals.data(),
+                              expected.normals.size() * sizeof(float)),
+                  0)
+            << "normals at " << offset << " floats past a " << alignof(std::max_align_t)
+            << "-byte aligned address";
+        EXPECT_TRUE(same_bits(positions, expected.positions));
+    }
 }
 
 TEST(DeformJob, BadJobsAreErrors) {

@@ -10,6 +10,16 @@
 
 namespace treecage {
 
+/// Which code deforms a frame. Every choice gives the same bits (tested): the arithmetic is one
+/// source, element-wise IEEE operations without FMA; they differ in how the data moves.
+enum class DeformPath {
+    best,      ///< AVX2 when the processor has it (checked once), else portable
+    portable,  ///< the baseline build (SSE2 on x86-64)
+    /// portable, and every block's normals from the finished positions array once all positions
+    /// are done (no interleaving): the plain path the others are tested against
+    reference,
+};
+
 /// Deforms a bound mesh for one frame.
 ///
 /// positions[v] = rest(v) + Σ_k W_vk · controls[k] (see binding.hpp for the controls).
@@ -21,9 +31,9 @@ namespace treecage {
 /// edges, two-sided leaves, UV-seam copies, analytic tube normals) as they sit relative to the
 /// surface. See docs/cages-and-binding.md for its accuracy against the cofactor of the Jacobian.
 ///
-/// Work goes in chunks of 16384 vertices to whichever OpenMP thread is free; in a chunk, a
-/// block's normals follow as soon as the positions they read are done. The result is
-/// bit-identical for any thread count.
+/// Work goes in chunks of 16384 vertices to whichever OpenMP thread is free; in a chunk, the
+/// normals of a batch of 2048 vertices follow as soon as the positions they read are done. The
+/// result is bit-identical for any thread count and any DeformPath.
 struct DeformJob {
     const Binding* binding = nullptr;  ///< the precomputed weights; not owned
     /// Per-frame input, binding->control_count() × 3 floats: each cage vertex's displacement
@@ -34,6 +44,8 @@ struct DeformJob {
     /// OpenMP threads; 0 = all available (one for a mesh under 32768 vertices, where waking a
     /// team costs more than it saves). Any count gives the same bits.
     int threads = 0;
+    /// Which code runs (for tests and benchmarks; the same bits either way).
+    DeformPath path = DeformPath::best;
 
     /// Checks the job: a binding, spans of the right sizes that do not overlap, finite controls.
     /// The message says which field is wrong and, for a NaN, which cage vertex.
