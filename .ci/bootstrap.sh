@@ -25,7 +25,7 @@ packages=(
     libglm-dev libglfw3-dev libembree-dev libtinygltf-dev nlohmann-json3-dev
     libcli11-dev libstb-dev libeigen3-dev libgtest-dev libgmock-dev
     # The viewer and headless rendering: GL loader, Dear ImGui, a virtual display, videos.
-    libepoxy-dev libimgui-dev xvfb xauth libgl1-mesa-dri ffmpeg
+    libepoxy-dev libimgui-dev xvfb xauth xdotool libgl1-mesa-dri ffmpeg
     # The reliability gates (.ci/sanitize.sh, .ci/fuzz.sh): clang's libFuzzer and sanitizers.
     clang libclang-rt-14-dev libomp-dev
 )

@@ -31,6 +31,7 @@ struct RenderArguments {
     float pitch = 8.0f;
     bool cages = false;
     bool skeleton_lines = false;
+    bool flat = false;
     bool quiet = false;
     std::string out;
     std::string video;
@@ -62,6 +63,7 @@ int run_render(const CLI::App& command, const RenderArguments& arguments) {
     settings.leaves = arguments.tree.leaves;
     settings.cages = arguments.cages;
     settings.skeleton = arguments.skeleton_lines;
+    settings.smooth_shading = !arguments.flat;
     settings.picture_path = arguments.out;
     settings.picture_time = arguments.time;
     settings.video_path = arguments.video;
@@ -140,6 +142,7 @@ void add_render_command(CLI::App& app, std::vector<Command>& commands) {
         ->capture_default_str();
     command->add_flag("--cages", arguments->cages, "Draw the cages, coloured by level");
     command->add_flag("--skeleton-lines", arguments->skeleton_lines, "Draw the branch skeletons");
+    command->add_flag("--flat", arguments->flat, "Flat shading (facets) instead of smooth");
     command->add_flag("--quiet", arguments->quiet, "No progress line");
     command->add_option("--out", arguments->out, "Picture, .png");
     command->add_option("--video", arguments->video, "Video: .mp4, .gif, .webm or .mkv (ffmpeg)");

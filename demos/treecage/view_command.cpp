@@ -27,6 +27,11 @@ struct ViewArguments {
     bool headless = false;
     bool cages = false;
     bool contacts = false;
+    bool paused = false;
+    bool flat = false;
+    std::string state_out;
+    std::string ready_file;
+    std::string save_edits;
 };
 
 int run_view(const CLI::App& command, const ViewArguments& arguments) {
@@ -48,6 +53,11 @@ int run_view(const CLI::App& command, const ViewArguments& arguments) {
     options.hidden = arguments.headless;
     options.show_cages = arguments.cages;
     options.show_contacts = arguments.contacts;
+    options.play = !arguments.paused;
+    options.flat_shading = arguments.flat;
+    options.state_path = arguments.state_out;
+    options.ready_path = arguments.ready_file;
+    options.save_edits_path = arguments.save_edits;
     if (arguments.headless) options.fixed_frame_seconds = 1.0 / 30.0;
     Result<ViewerReport> report = run_viewer(options);
     if (!report) return report_error(command, report.error().message);
@@ -55,6 +65,9 @@ int run_view(const CLI::App& command, const ViewArguments& arguments) {
                 static_cast<long long>(report->frames), report->seconds, report->frames_per_second,
                 report->simulated_seconds, report->gl.c_str());
     std::printf("edits:     %zu\n", report->edits);
+    if (report->normals_milliseconds > 0.0)
+        std::printf("normals:   %.3f ms per frame (CPU deformer + upload, smooth shading)\n",
+                    report->normals_milliseconds);
     if (arguments.contacts) std::printf("contacts:  %zu in the last frame\n", report->contacts);
     return 0;
 }
@@ -98,6 +111,15 @@ void add_view_command(CLI::App& app, std::vector<Command>& commands) {
         "A hidden window, fixed 1/30 s steps (smoke tests; needs a display, e.g. Xvfb)");
     command->add_flag("--cages", arguments->cages, "Show the cages from the start");
     command->add_flag("--contacts", arguments->contacts, "Show collision contacts from the start");
+    command->add_flag("--paused", arguments->paused, "Start paused");
+    command->add_flag("--flat", arguments->flat, "Flat shading (facets) instead of smooth");
+    command->add_option("--state-out", arguments->state_out,
+                        "Write the viewer's state (camera, panel widgets, edits) as JSON at exit");
+    command->add_option(
+        "--ready-file", arguments->ready_file,
+        "Write the same state after the 4th frame (for scripts driving the window)");
+    command->add_option("--save-edits-on-exit", arguments->save_edits,
+                        "Write the cage edits (EDITS.json) at exit");
     commands.push_back({command, [command, arguments] { return run_view(*command, *arguments); }});
 }
 

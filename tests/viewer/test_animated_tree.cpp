@@ -117,6 +117,121 @@ TEST(AnimatedTree, ChangingTheWindKeepsTheRunningState) {
     EXPECT_FALSE(tree->set_global_weight(1.5f).ok());
 }
 
+TimelineSettings growth_settings() {
+    TimelineSettings settings;
+    settings.kind = ClipKind::growth;
+    settings.wind = WindSettings::calm();
+    settings.growth.growth_seconds = 4.0f;
+    settings.growth.sag = false;  // calm and no sag: the springs stay at rest
+    return settings;
+}
+
+float largest_difference(std::span<const float> a, std::span<const float> b) {
+    float largest = 0.0f;
+    for (std::size_t i = 0; i < a.size(); ++i)
+        largest = std::max(largest, std::abs(a[i] - b[i]));
+    return largest;
+}
+
+TEST(AnimatedTree, EditsApplyToGrowthPlayback) {
+    const TimelineSettings settings = growth_settings();
+    Result<AnimatedTree> edited = AnimatedTree::create(test::small_tree(), settings);
+    Result<AnimatedTree> plain = AnimatedTree::create(test::small_tree(), settings);
+    ASSERT_TRUE(edited.ok()) << edited.error().message;
+    ASSERT_TRUE(plain.ok());
+    ASSERT_FALSE(edited->gpu_deformable());
+    // Loaded as an EDITS.json would be: the trunk's top ring 0.3 m along +x.
+    Result<std::vector<CageEdit>> edits =
+        parse_cage_edits(R"({"edits": [{"cage": 0, "ring": "top", "offset": [0.3, 0.0, 0.0]}]})",
+                         "edits.json", edited->timeline().rig(), edited->model());
+    ASSERT_TRUE(edits.ok()) << edits.error().message;
+    ASSERT_TRUE(edited->set_edits(std::move(edits).value()).ok());
+
+    // Full grown, the growth clip shows exactly what a wind clip of the same rig (depth = the
+    // tree's highest order) shows with the same edits in calm air: the growth maps are the
+    // identity by then, and the edits went through the same deformer.
+    const double full = settings.growth.growth_seconds + 0.5;
+    ASSERT_TRUE(edited->advance_to(full).ok());
+    int depth = 0;
+    for (const Cage& cage : edited->timeline().rig().cages)
+        depth = std::max(depth, cage.level + 1);
+    TimelineSettings wind = settings;
+    wind.kind = ClipKind::wind;
+    wind.rig.depth = depth;
+    Result<AnimatedTree> reference = AnimatedTree::create(test::small_tree(), wind);
+    ASSERT_TRUE(reference.ok()) << reference.error().message;
+    ASSERT_EQ(reference->timeline().rig().vertex_count(), edited->timeline().rig().vertex_count());
+    ASSERT_TRUE(reference->set_edits(edited->edits()).ok());
+    ASSERT_TRUE(reference->advance_to(full).ok());
+    const float height = edited->height();
+    EXPECT_LT(largest_difference(edited->cpu_positions(), reference->cpu_positions()),
+              1e-5f * height);
+    EXPECT_LT(largest_difference(edited->cage_positions(), reference->cage_positions()),
+              1e-5f * height);
+    // The edited top ring is 0.3 m along +x of where it is without the edit.
+    ASSERT_TRUE(plain->advance_to(full).ok());
+    const std::vector<std::uint32_t> top = cage_ring_vertices(edited->timeline().rig(), 0, 1);
+    for (std::uint32_t k : top) {
+        const glm::vec3 moved = cage_vertex(*edited, 0, k) - cage_vertex(*plain, 0, k);
+        EXPECT_NEAR(moved.x, 0.3f, 1e-5f);
+        EXPECT_NEAR(moved.y, 0.0f, 1e-5f);
+        EXPECT_NEAR(moved.z, 0.0f, 1e-5f);
+    }
+
+    // Half way through the growth the edit shows too, carried by the growing trunk: the trunk
+    // leans toward +x, less than full grown (it is shorter), and its normals stay unit.
+    const double half = 0.5 * settings.growth.growth_seconds;
+    ASSERT_TRUE(edited->advance_to(half).ok());  // back in time: re-simulated from rest
+    ASSERT_TRUE(plain->advance_to(half).ok());
+    const TreeModel& model = edited->model();
+    const std::span<const float> a = edited->cpu_positions();
+    const std::span<const float> b = plain->cpu_positions();
+    double shift = 0.0, full_shift = 0.0;
+    std::size_t trunk = 0;
+    const std::vector<float> full_edited(reference->cpu_positions().begin(),
+                                         reference->cpu_positions().end());
+    Result<AnimatedTree> full_plain = AnimatedTree::create(test::small_tree(), wind);
+    ASSERT_TRUE(full_plain.ok());
+    for (std::size_t v = 0; v < model.mesh.vertex_count(); ++v)
+        if (model.mesh.branch_ids[v] == 0) {
+            shift += a[3 * v] - b[3 * v];
+            full_shift += full_edited[3 * v] - full_plain->cpu_positions()[3 * v];
+            ++trunk;
+        }
+    ASSERT_GT(trunk, 0u);
+    shift /= static_cast<double>(trunk);
+    full_shift /= static_cast<double>(trunk);
+    EXPECT_GT(shift, 0.02);
+    EXPECT_LT(shift, full_shift);
+    const std::span<const float> normals = edited->cpu_normals();
+    ASSERT_EQ(normals.size(), a.size());
+    for (std::size_t v = 0; v < model.mesh.vertex_count(); v += 7) {
+        const float length =
+            glm::length(glm::vec3(normals[3 * v], normals[3 * v + 1], normals[3 * v + 2]));
+        if (length > 0.0f) {
+            EXPECT_NEAR(length, 1.0f, 1e-4f) << v;
+        }
+    }
+}
+
+TEST(AnimatedTree, DraggingAGrowingCageMovesItAsShown) {
+    Result<AnimatedTree> tree = AnimatedTree::create(test::small_tree(), growth_settings());
+    ASSERT_TRUE(tree.ok()) << tree.error().message;
+    ASSERT_TRUE(tree->advance_to(2.0).ok());  // half grown: the maps scale the cages down
+    const std::vector<std::uint32_t> top = cage_ring_vertices(tree->timeline().rig(), 0, 1);
+    const glm::vec3 before = cage_vertex(*tree, 0, top[0]);
+    const glm::vec3 delta(0.1f, 0.0f, 0.05f);
+    ASSERT_TRUE(tree->drag(0, top, delta).ok());
+    const glm::vec3 moved = cage_vertex(*tree, 0, top[0]) - before;
+    // The shown vertex follows the drag (the map itself depends a little on the cage).
+    EXPECT_NEAR(glm::length(moved - delta), 0.0f, 0.1f * glm::length(delta))
+        << moved.x << " " << moved.y << " " << moved.z;
+    EXPECT_GT(glm::dot(moved, delta), 0.9f * glm::dot(delta, delta));
+    // The edit is in the full-grown frame: larger than the drag while the tree is small.
+    ASSERT_EQ(tree->edits().size(), 1u);
+    EXPECT_GT(glm::length(tree->edits()[0].value), glm::length(delta));
+}
+
 TEST(CageWireframe, DrawsTheBoxEdgesWithoutQuadDiagonals) {
     for (int segments : {1, 3}) {
         Result<CageRig> rig = build_cage_rig(test::small_tree(), {2, segments, 0.05f});

@@ -212,6 +212,98 @@ TEST(Render, WindFramesDifferInTheCrown) {
     EXPECT_GT(change.min_y, rest_box.min_y - 0.15f * height);
 }
 
+// Luminance of a pixel, 0–255.
+float luminance(const Image& image, int x, int y) {
+    const auto c = image.at(x, y);
+    return 0.299f * static_cast<float>(c.r) + 0.587f * static_cast<float>(c.g) +
+           0.114f * static_cast<float>(c.b);
+}
+
+// The largest step in luminance between neighbouring pixels along rows, inside the trunk's
+// image (a run of tree pixels through the picture's centre column, 3 pixels in from its
+// silhouette), over the middle rows.
+float largest_step_across_the_trunk(const Image& picture, const std::vector<bool>& tree) {
+    float largest = 0.0f;
+    for (int y = height / 2 - 30; y <= height / 2 + 30; ++y) {
+        const auto covered = [&](int x) { return tree[static_cast<std::size_t>(y) * width + x]; };
+        int left = width / 2, right = width / 2;
+        if (!covered(left)) continue;
+        while (left > 0 && covered(left - 1))
+            --left;
+        while (right < width - 1 && covered(right + 1))
+            ++right;
+        for (int x = left + 3; x + 1 <= right - 3; ++x)
+            largest = std::max(largest,
+                               std::abs(luminance(picture, x + 1, y) - luminance(picture, x, y)));
+    }
+    return largest;
+}
+
+TEST(Render, SmoothShadingHasNoFacetSteps) {
+    TREECAGE_OPEN_GL_OR_SKIP(context, 64, 64);
+    TimelineSettings timeline;
+    timeline.wind = WindSettings::strong();
+    Result<AnimatedTree> tree = AnimatedTree::create(low_detail_tree("apple"), timeline);
+    ASSERT_TRUE(tree.ok()) << tree.error().message;
+    Result<TreeRenderer> renderer = TreeRenderer::create();
+    ASSERT_TRUE(renderer.ok()) << renderer.error().message;
+    ASSERT_TRUE(renderer->set_tree(tree->model().mesh, &tree->timeline().binding()).ok());
+    // A deformed frame: GPU positions, the CPU deformer's normals.
+    ASSERT_TRUE(tree->advance_to(2.0).ok());
+    ASSERT_TRUE(renderer->set_controls(tree->controls()).ok());
+    ASSERT_TRUE(renderer->set_normals(tree->cpu_normals()).ok());
+    EXPECT_FALSE(renderer->set_normals(std::vector<float>(5, 0.0f)).ok());
+
+    // Close up on the lower trunk, which fills the middle of the picture: its radius from the
+    // deformed trunk vertices around a fifth of its height.
+    const TreeModel& model = tree->model();
+    const glm::vec3 axis = skeleton_point_at(model.branches[0].skeleton, 0.2f).position;
+    const std::span<const float> deformed = tree->cpu_positions();
+    glm::vec3 centre(0.0f);
+    float radius = 0.0f;
+    std::size_t count = 0;
+    for (std::size_t v = 0; v < model.mesh.vertex_count(); ++v)
+        if (model.mesh.branch_ids[v] == 0 && std::abs(model.mesh.positions[v].y - axis.y) < 0.15f) {
+            centre += glm::vec3(deformed[3 * v], deformed[3 * v + 1], deformed[3 * v + 2]);
+            ++count;
+        }
+    ASSERT_GT(count, 4u);
+    centre /= static_cast<float>(count);
+    for (std::size_t v = 0; v < model.mesh.vertex_count(); ++v)
+        if (model.mesh.branch_ids[v] == 0 && std::abs(model.mesh.positions[v].y - axis.y) < 0.15f)
+            radius = std::max(radius, glm::length(glm::vec2(deformed[3 * v] - centre.x,
+                                                            deformed[3 * v + 2] - centre.z)));
+    DrawSettings settings;
+    settings.width = width;
+    settings.height = height;
+    settings.show_leaves = false;
+    settings.camera.target = centre;
+    settings.camera.eye = centre + glm::vec3(0.35f, 0.1f, 1.0f) * (radius * 4.0f);
+    settings.camera.vertical_fov_degrees = 30.0f;
+    settings.ground_height = mesh_bounds(model.mesh).min.y;
+    DrawSettings empty = settings;
+    empty.show_bark = false;
+    Result<Image> smooth = renderer->render_image(settings);
+    settings.smooth_shading = false;
+    Result<Image> flat = renderer->render_image(settings);
+    Result<Image> background = renderer->render_image(empty);
+    ASSERT_TRUE(smooth.ok() && flat.ok() && background.ok());
+    const std::vector<bool> trunk = difference_mask(*smooth, *background, 6);
+    EXPECT_EQ(trunk, difference_mask(*flat, *background, 6));  // the same silhouette
+
+    // Flat facets step at every facet edge; smooth shading changes gradually across them.
+    const float flat_step = largest_step_across_the_trunk(*flat, trunk);
+    const float smooth_step = largest_step_across_the_trunk(*smooth, trunk);
+    EXPECT_GT(flat_step, 6.0f);
+    EXPECT_LT(smooth_step, 0.2f * flat_step) << "flat " << flat_step << ", smooth " << smooth_step;
+    // Without normals for the frame (set_controls makes them stale) the picture is flat.
+    ASSERT_TRUE(renderer->set_controls(tree->controls()).ok());
+    settings.smooth_shading = true;
+    Result<Image> stale = renderer->render_image(settings);
+    ASSERT_TRUE(stale.ok());
+    EXPECT_EQ(stale->pixels, flat->pixels);
+}
+
 TEST(Render, RejectsBadPictureSizes) {
     TREECAGE_OPEN_GL_OR_SKIP(context, 64, 64);
     Result<TreeRenderer> renderer = TreeRenderer::create();

@@ -5,6 +5,8 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
 #include <string>
 
 #include <gtest/gtest.h>
@@ -19,6 +21,13 @@ namespace treecage {
 namespace {
 
 const std::string cli = TREECAGE_CLI;
+
+std::string read_text(const std::string& path) {
+    std::ifstream in(path);
+    std::stringstream text;
+    text << in.rdbuf();
+    return text.str();
+}
 
 TEST(ViewCommand, WithoutADisplayPointsToTheHeadlessCommand) {
     const test::CommandResult result =
@@ -105,6 +114,41 @@ TEST(ViewCommand, HeadlessRunLoadsEditsAndChecksContacts) {
     EXPECT_NE(result.output.find("4 frames"), std::string::npos) << result.output;
     EXPECT_EQ(result.output.find("edits:     0"), std::string::npos) << result.output;
     EXPECT_NE(result.output.find("contacts:"), std::string::npos) << result.output;
+}
+
+TEST(ViewCommand, GrowthClipTakesEditsAndTheStateIsWrittenAtExit) {
+    TREECAGE_OPEN_GL_OR_SKIP(context, 64, 64);
+    test::ScratchDir dir("view_state");
+    const std::string edits = std::string(TREECAGE_TEST_DATA) + "/../../docs/edits/apple-fig4.json";
+    const std::string state = dir.file("state.json"), saved = dir.file("saved.json");
+    const test::CommandResult result =
+        test::run_command(cli + " view apple --detail 0.4 --clip grow --edit " + edits +
+                          " --headless --frames 3 --width 320 --height 240 --state-out " + state +
+                          " --save-edits-on-exit " + saved + " 2>&1");
+    ASSERT_EQ(result.exit_code, 0) << result.output;
+    EXPECT_NE(result.output.find("edits:     4"), std::string::npos) << result.output;
+    EXPECT_NE(result.output.find("normals:"), std::string::npos) << result.output;
+    const std::string text = read_text(state);
+    EXPECT_NE(text.find("\"clip\": \"grow\""), std::string::npos) << text;
+    EXPECT_NE(text.find("\"frames\": 3"), std::string::npos) << text;
+    EXPECT_NE(text.find("\"drag cage vertices\": ["), std::string::npos) << text;
+    // The saved edits are the loaded ones: four, on the trunk's cage (index 0).
+    const std::string edits_text = read_text(saved);
+    std::size_t count = 0;
+    for (std::size_t at = edits_text.find("\"cage\""); at != std::string::npos;
+         at = edits_text.find("\"cage\"", at + 1))
+        ++count;
+    EXPECT_EQ(count, 4u) << edits_text;
+}
+
+TEST(ViewCommand, UnwritableStateFileIsAnErrorNamingIt) {
+    TREECAGE_OPEN_GL_OR_SKIP(context, 64, 64);
+    const test::CommandResult result =
+        test::run_command(cli + " view apple --detail 0.4 --headless --frames 2 --width 320 " +
+                          "--height 240 --state-out /nonexistent/folder/state.json 2>&1");
+    EXPECT_EQ(result.exit_code, 1) << result.output;
+    EXPECT_NE(result.output.find("/nonexistent/folder/state.json"), std::string::npos)
+        << result.output;
 }
 
 TEST(ViewCommand, BadEditsFileIsAnError) {

@@ -5,7 +5,10 @@
 #include <string>
 #include <utility>
 
+#include <glm/geometric.hpp>
+
 #include "treecage/deform/deform_job.hpp"
+#include "treecage/sim/growth.hpp"
 
 namespace treecage {
 
@@ -40,6 +43,14 @@ Status AnimatedTree::rebuild() {
     edit_controls_.assign(k3, 0.0f);
     edit_scratch_.assign(k3, 0.0f);
     positions_.assign(3 * model_->mesh.vertex_count(), 0.0f);
+    normals_.assign(3 * model_->mesh.vertex_count(), 0.0f);
+    if (const GrowthSchedule* growth = timeline_->growth()) {
+        length_fractions_.assign(growth->branch_count(), 0.0f);
+        radius_fractions_.assign(growth->branch_count(), 0.0f);
+        growth_transforms_.assign(growth->cage_count() * growth_transform_floats, 0.0f);
+        growth_normal_transforms_.assign(growth->cage_count() * growth_normal_floats, 0.0f);
+        full_cage_positions_.assign(k3, 0.0f);
+    }
     if (Status edited = recompute_edit_controls(); !edited) return edited;
     if (resume_time > 0.0) return advance_to(resume_time);
     compute_frame();
@@ -61,43 +72,79 @@ Status AnimatedTree::advance_to(double time) {
     if (gpu_deformable()) {
         Result<std::size_t> steps = timeline_->simulation().advance_to(time, *wind_);
         if (!steps) return steps.error();
-    } else if (Status advanced = timeline_->advance_to(time); !advanced) {
-        return advanced;
+    } else if (Status simulated = timeline_->simulate_to(time); !simulated) {
+        return simulated;  // the springs with the growth loads; the frame is made below
     }
     compute_frame();
     return ok_status();
 }
 
 void AnimatedTree::compute_frame() {
-    if (gpu_deformable()) {
-        timeline_->simulation().write_controls(controls_);
-        for (std::size_t i = 0; i < controls_.size(); ++i)
-            controls_[i] += edit_controls_[i];
+    timeline_->simulation().write_controls(controls_);
+    for (std::size_t i = 0; i < controls_.size(); ++i)
+        controls_[i] += edit_controls_[i];
+    positions_current_ = normals_current_ = false;
+    const GrowthSchedule* growth = gpu_deformable() ? nullptr : timeline_->growth();
+    if (growth == nullptr) {
         cage_positions_from_controls(timeline_->binding(), controls_, cage_positions_);
-    } else {
-        std::copy(timeline_->controls().begin(), timeline_->controls().end(), controls_.begin());
-        std::copy(timeline_->cage_positions().begin(), timeline_->cage_positions().end(),
-                  cage_positions_.begin());
+        return;
     }
-    positions_current_ = false;
+    // Growth: the edited full-grown cages, their growth maps at this time, and the cages as the
+    // growing tree shows them (each mapped by its own branch's map).
+    cage_positions_from_controls(timeline_->binding(), controls_, full_cage_positions_);
+    growth->evaluate(timeline_->time(), length_fractions_, radius_fractions_, {});
+    growth->cage_transforms(length_fractions_, radius_fractions_, full_cage_positions_,
+                            growth_transforms_, growth_normal_transforms_);
+    const CageRig& rig = timeline_->rig();
+    for (std::size_t c = 0; c < rig.cages.size(); ++c) {
+        const float* a = growth_transforms_.data() + c * growth_transform_floats;
+        for (std::uint32_t k = 0; k < rig.cages[c].vertex_count; ++k) {
+            const std::size_t i = 3 * rig.vertex_index(c, k);
+            const float x = full_cage_positions_[i], y = full_cage_positions_[i + 1],
+                        z = full_cage_positions_[i + 2];
+            for (std::size_t r = 0; r < 3; ++r)
+                cage_positions_[i + r] =
+                    a[4 * r] * x + a[4 * r + 1] * y + a[4 * r + 2] * z + a[4 * r + 3];
+        }
+    }
+}
+
+void AnimatedTree::compute_cpu_frame(bool normals) {
+    DeformJob job;
+    job.binding = &timeline_->binding();
+    job.controls = controls_;
+    job.positions = positions_;
+    if (normals) job.normals = normals_;
+    job.threads = settings_.threads;
+    // The jobs were checked by construction (sizes from the binding and the schedule, finite
+    // controls from the simulation); a failure would leave the previous frame's output.
+    (void)job.Run();
+    if (const GrowthSchedule* growth = timeline_->growth(); growth && !gpu_deformable()) {
+        GrowthJob grow;
+        grow.positions_in = positions_;
+        grow.positions_out = positions_;
+        if (normals) {
+            grow.normals_in = normals_;
+            grow.normals_out = normals_;
+            grow.cage_normal_transforms = growth_normal_transforms_;
+        }
+        grow.vertex_cages = growth->vertex_cages();
+        grow.cage_transforms = growth_transforms_;
+        grow.threads = settings_.threads;
+        (void)grow.Run();
+    }
+    positions_current_ = true;
+    normals_current_ = normals;
 }
 
 std::span<const float> AnimatedTree::cpu_positions() {
-    if (positions_current_) return positions_;
-    if (gpu_deformable()) {
-        DeformJob job;
-        job.binding = &timeline_->binding();
-        job.controls = controls_;
-        job.positions = positions_;
-        job.threads = settings_.threads;
-        // The job was checked by construction (sizes from the binding, finite controls from
-        // the simulation); a failure here would leave the previous frame's positions.
-        (void)job.Run();
-    } else {
-        std::copy(timeline_->positions().begin(), timeline_->positions().end(), positions_.begin());
-    }
-    positions_current_ = true;
+    if (!positions_current_) compute_cpu_frame(false);
     return positions_;
+}
+
+std::span<const float> AnimatedTree::cpu_normals() {
+    if (!normals_current_) compute_cpu_frame(true);
+    return normals_;
 }
 
 Status AnimatedTree::set_wind(const WindSettings& wind) {
@@ -142,6 +189,20 @@ Status AnimatedTree::set_edits(std::vector<CageEdit> edits) {
 
 Status AnimatedTree::drag(std::uint32_t cage, std::span<const std::uint32_t> vertices,
                           glm::vec3 delta) {
+    if (!gpu_deformable() && timeline_->growth() != nullptr &&
+        cage < timeline_->growth()->cage_count()) {
+        // Growth: the shown cage is the full-grown one through the map x' = A·x + b, so the
+        // full-grown vertex moves by A⁻¹·delta.
+        const float* a = growth_transforms_.data() + cage * growth_transform_floats;
+        const glm::vec3 r0(a[0], a[1], a[2]), r1(a[4], a[5], a[6]), r2(a[8], a[9], a[10]);
+        const glm::vec3 c0 = glm::cross(r1, r2), c1 = glm::cross(r2, r0), c2 = glm::cross(r0, r1);
+        const float det = glm::dot(r0, c0);
+        const float scale = glm::length(r0) * glm::length(r1) * glm::length(r2);
+        if (!(std::abs(det) > 1e-6f * scale) || !std::isfinite(det))
+            return Error{"cage " + std::to_string(cage) +
+                         ": its branch has not grown yet; drag it later in the growth"};
+        delta = (delta.x * c0 + delta.y * c1 + delta.z * c2) / det;
+    }
     std::vector<CageEdit> edits = edits_;
     const bool same = !edits.empty() && edits.back().cage == cage &&
                       edits.back().kind == CageEdit::Kind::offset &&

@@ -29,6 +29,9 @@ struct FrameMaker {
         Status uploaded = tree.gpu_deformable() ? renderer.set_controls(tree.controls())
                                                 : renderer.set_positions(tree.cpu_positions());
         if (!uploaded) return uploaded.error();
+        if (draw.smooth_shading)
+            if (Status normals = renderer.set_normals(tree.cpu_normals()); !normals)
+                return normals.error();
         if (cages || skeleton_lines) {
             line_points.clear();
             line_colours.clear();
@@ -102,6 +105,7 @@ Result<HeadlessRenderReport> render_headless(const TreeModel& model,
     maker.draw.width = settings.width;
     maker.draw.height = settings.height;
     maker.draw.show_leaves = settings.leaves;
+    maker.draw.smooth_shading = settings.smooth_shading;
     maker.draw.show_lines = settings.cages || settings.skeleton;
     maker.draw.camera =
         frame_points(model.mesh.positions, settings.yaw_degrees, settings.pitch_degrees,

@@ -8,10 +8,13 @@
 //   texture buffer R32F   controls: #K×3 floats, updated every frame (glBufferSubData)
 // A vertex's chain can hold more weights than GL 3.3's 16 attributes could carry (24 for a
 // depth-3 rig of boxes, 4·(S+1) per level with S segments), hence the entries in buffers.
-// Normals: the fragment shader takes the deformed surface's own normal from the screen-space
-// derivatives of the world position, so the deformation never needs normals from the CPU.
+//   attribute 3  vec3   normal of the current frame (set_normals: the CPU deformer's), for
+//                       smooth shading; flat shading takes the deformed surface's facet normal
+//                       from the screen-space derivatives of the world position instead.
 
 #include "treecage/viewer/tree_renderer.hpp"
+
+#include "treecage/viewer/camera_controller.hpp"
 
 #include <algorithm>
 #include <array>
@@ -33,14 +36,17 @@ constexpr const char* tree_vertex_shader = R"(#version 330 core
 layout(location = 0) in vec3 base_position;
 layout(location = 1) in float material;
 layout(location = 2) in uvec2 weight_range;
+layout(location = 3) in vec3 normal_in;
 uniform samplerBuffer controls;
 uniform samplerBuffer weights;
 uniform usamplerBuffer weight_controls;
 uniform bool deform;
 uniform mat4 view_projection;
 out vec3 world_position;
+out vec3 vertex_normal;
 flat out float leaf;
 void main() {
+    vertex_normal = normal_in;
     vec3 p = base_position;
     if (deform) {
         vec3 offset = vec3(0.0);
@@ -78,14 +84,25 @@ vec3 shade(vec3 albedo_srgb, vec3 n, vec3 view_direction) {
 
 constexpr const char* tree_fragment_shader_body = R"(
 in vec3 world_position;
+in vec3 vertex_normal;
 flat in float leaf;
 uniform vec3 bark_colour;
 uniform vec3 leaf_colour;
 uniform vec3 eye;
+uniform bool smooth_normals;
 out vec4 colour;
 void main() {
-    vec3 n = normalize(cross(dFdx(world_position), dFdy(world_position)));
+    vec3 facet = cross(dFdx(world_position), dFdy(world_position));
+    // Smooth: the interpolated vertex normal (a degenerate one falls back to the facet's).
+    bool interpolated = smooth_normals && dot(vertex_normal, vertex_normal) > 1e-12;
+    vec3 n = normalize(interpolated ? vertex_normal : facet);
     vec3 view_direction = normalize(world_position - eye);
+    // Bark is one-sided: near the silhouette an interpolated normal may lean away from the
+    // eye; bend it to the rim instead of letting shade() turn it round (leaves are two-sided).
+    if (interpolated && leaf < 0.5) {
+        vec3 bent = n - max(dot(n, view_direction), 0.0) * view_direction;
+        n = dot(bent, bent) > 1e-8 ? normalize(bent) : normalize(facet);
+    }
     vec3 albedo = leaf > 0.5 ? leaf_colour : bark_colour;
     colour = vec4(shade(albedo, n, view_direction), 1.0);
 }
@@ -241,6 +258,7 @@ struct TreeRenderer::State {
     GLuint tree_vao = 0, ground_vao = 0, sky_vao = 0, line_vao = 0, point_vao = 0;
     GLuint rest_buffer = 0, cpu_position_buffer = 0, material_buffer = 0, range_buffer = 0;
     GLuint index_buffer = 0, ground_buffer = 0, line_buffer = 0, point_buffer = 0;
+    GLuint normal_buffer = 0;
     GLuint feedback_buffer = 0;
     TextureBuffer weights, weight_controls, controls;
     // Offscreen target: multisampled colour + depth, resolved into a single-sample colour.
@@ -252,17 +270,19 @@ struct TreeRenderer::State {
     GLsizei bark_index_count = 0, leaf_index_count = 0;
     GLsizei line_vertex_count = 0, point_count = 0;
     bool deform = false;
+    bool has_normals = false;  // the normal buffer holds this frame's normals
     glm::vec3 bounds_centre{0.0f};
     float bounds_radius = 1.0f;
     std::vector<glm::vec3> point_scratch;  // interleaved point + colour, reused
 
     void release_tree() {
-        const GLuint buffers[] = {rest_buffer,  cpu_position_buffer, material_buffer,
-                                  range_buffer, index_buffer,        feedback_buffer};
+        const GLuint buffers[] = {rest_buffer,  cpu_position_buffer, material_buffer, range_buffer,
+                                  index_buffer, feedback_buffer,     normal_buffer};
         for (GLuint b : buffers)
             if (b != 0) glDeleteBuffers(1, &b);
         rest_buffer = cpu_position_buffer = material_buffer = range_buffer = index_buffer = 0;
-        feedback_buffer = 0;
+        feedback_buffer = normal_buffer = 0;
+        has_normals = false;
         weights.destroy();
         weight_controls.destroy();
         controls.destroy();
@@ -325,18 +345,6 @@ void set_uniform(GLuint program, const char* name, int value) {
 }
 void set_uniform(GLuint program, const char* name, const glm::mat4& value) {
     glUniformMatrix4fv(glGetUniformLocation(program, name), 1, GL_FALSE, glm::value_ptr(value));
-}
-
-// The software renderer's pinhole camera as a GL view-projection (same centre, focal length
-// and orientation, so project_to_pixel() says where a point lands). near/far only bound depth.
-glm::mat4 view_projection(const Camera& camera, int width, int height, float scene_radius) {
-    const float distance = std::max(glm::length(camera.target - camera.eye), 1e-6f);
-    const float near_distance = std::max(camera.near_distance, 0.002f * distance);
-    const float far_distance = 4.0f * distance + 40.0f * scene_radius;
-    const glm::mat4 projection = glm::perspective(
-        glm::radians(camera.vertical_fov_degrees),
-        static_cast<float>(width) / static_cast<float>(height), near_distance, far_distance);
-    return projection * glm::lookAt(camera.eye, camera.target, camera.up);
 }
 
 }  // namespace
@@ -488,6 +496,19 @@ Status TreeRenderer::set_tree(const Mesh& mesh, const Binding* binding) {
     glBufferData(GL_ARRAY_BUFFER, bytes_of(n, sizeof(float)), materials.data(), GL_STATIC_DRAW);
     glEnableVertexAttribArray(1);
     glVertexAttribPointer(1, 1, GL_FLOAT, GL_FALSE, 0, nullptr);
+    // Normals: the mesh's own at rest (zero where it has none: flat shading until set_normals).
+    std::vector<float> normals(3 * n, 0.0f);
+    s.has_normals = mesh.normals.size() == n;
+    if (s.has_normals)
+        for (std::size_t v = 0; v < n; ++v)
+            for (int c = 0; c < 3; ++c)
+                normals[3 * v + static_cast<std::size_t>(c)] = mesh.normals[v][c];
+    glGenBuffers(1, &s.normal_buffer);
+    glBindBuffer(GL_ARRAY_BUFFER, s.normal_buffer);
+    glBufferData(GL_ARRAY_BUFFER, bytes_of(normals.size(), sizeof(float)), normals.data(),
+                 GL_DYNAMIC_DRAW);
+    glEnableVertexAttribArray(3);
+    glVertexAttribPointer(3, 3, GL_FLOAT, GL_FALSE, 0, nullptr);
     glGenBuffers(1, &s.range_buffer);
     glBindBuffer(GL_ARRAY_BUFFER, s.range_buffer);
     glBufferData(GL_ARRAY_BUFFER, bytes_of(ranges.size(), sizeof(std::uint32_t)), ranges.data(),
@@ -537,6 +558,7 @@ Status TreeRenderer::set_controls(std::span<const float> controls) {
     glBindBuffer(GL_TEXTURE_BUFFER, 0);
     if (!s.deform) s.bind_position_source(true);
     s.deform = true;
+    s.has_normals = false;  // until set_normals() gives this frame's
     return ok_status();
 }
 
@@ -551,7 +573,24 @@ Status TreeRenderer::set_positions(std::span<const float> positions) {
     glBindBuffer(GL_ARRAY_BUFFER, 0);
     if (s.deform) s.bind_position_source(false);
     s.deform = false;
+    s.has_normals = false;  // until set_normals() gives this frame's
     return ok_status();
+}
+
+Status TreeRenderer::set_normals(std::span<const float> normals) {
+    State& s = *state_;
+    if (normals.size() != 3 * s.vertex_count)
+        return Error{"tree renderer: " + std::to_string(normals.size()) + " normal floats, " +
+                     "expected " + std::to_string(3 * s.vertex_count)};
+    glBindBuffer(GL_ARRAY_BUFFER, s.normal_buffer);
+    glBufferSubData(GL_ARRAY_BUFFER, 0, bytes_of(normals.size(), sizeof(float)), normals.data());
+    glBindBuffer(GL_ARRAY_BUFFER, 0);
+    s.has_normals = true;
+    return ok_status();
+}
+
+float TreeRenderer::scene_radius() const {
+    return state_->bounds_radius;
 }
 
 namespace {
@@ -593,8 +632,9 @@ void TreeRenderer::draw(const DrawSettings& settings) const {
     glClearColor(settings.sky_horizon_colour.x, settings.sky_horizon_colour.y,
                  settings.sky_horizon_colour.z, 1.0f);
     glClear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT);
-    const glm::mat4 matrix =
-        view_projection(settings.camera, settings.width, settings.height, s.bounds_radius);
+    const glm::mat4 matrix = view_projection_matrix(
+        settings.camera, static_cast<float>(settings.width) / static_cast<float>(settings.height),
+        s.bounds_radius);
     const glm::vec3 light = unit_or(settings.light_direction, glm::vec3(0.0f, 1.0f, 0.0f));
 
     // Sky: a gradient behind everything.
@@ -634,6 +674,8 @@ void TreeRenderer::draw(const DrawSettings& settings) const {
         set_uniform(s.tree_program, "deform", s.deform ? 1 : 0);
         set_uniform(s.tree_program, "bark_colour", settings.bark_colour);
         set_uniform(s.tree_program, "leaf_colour", settings.leaf_colour);
+        set_uniform(s.tree_program, "smooth_normals",
+                    settings.smooth_shading && s.has_normals ? 1 : 0);
         s.bind_tree_textures();
         glBindVertexArray(s.tree_vao);
         if (settings.show_bark && s.bark_index_count > 0) {

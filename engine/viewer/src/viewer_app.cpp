@@ -1,6 +1,8 @@
-// The interactive viewer. One loop: input (camera, cage picking), simulation to the frame's
-// time, upload of the controls (GPU deformation), drawing, the ImGui panel. Every per-frame
-// buffer (lines, points, projections) is a member vector that keeps its storage.
+// The interactive viewer. One loop: events (GLFW callbacks → CameraController, one event at a
+// time, so a quick click between two frames is not lost), the frame's drag into the cage edits,
+// simulation to the frame's time, upload of the controls (GPU deformation) and of the CPU
+// deformer's normals (smooth shading), drawing, the ImGui panel. Every per-frame buffer (lines,
+// points, widget rectangles) is a member vector that keeps its storage.
 
 #include "treecage/viewer/viewer_app.hpp"
 
@@ -11,6 +13,7 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <initializer_list>
 #include <memory>
 #include <numbers>
 #include <optional>
@@ -30,6 +33,7 @@
 #include "treecage/engine/generator.hpp"
 #include "treecage/engine/tree_io.hpp"
 #include "treecage/viewer/animated_tree.hpp"
+#include "treecage/viewer/camera_controller.hpp"
 #include "treecage/viewer/gl_context.hpp"
 #include "treecage/viewer/overlays.hpp"
 #include "treecage/viewer/tree_renderer.hpp"
@@ -39,6 +43,7 @@ namespace {
 
 constexpr float degrees = std::numbers::pi_v<float> / 180.0f;
 constexpr double wind_clip_seconds = 60.0;  // range of the time slider for wind
+constexpr std::int64_t ready_frame = 4;     // the frame after which --ready-file is written
 
 Result<TreeModel> load_source(const std::string& source, std::uint32_t seed, float detail) {
     Result<TreeParameters> preset = preset_parameters(source);
@@ -55,48 +60,55 @@ Result<TreeModel> load_source(const std::string& source, std::uint32_t seed, flo
     return std::move(imported).value().model;
 }
 
-// Orbit camera: yaw about +Y, pitch above the horizon, distance to the target.
-struct OrbitCamera {
-    glm::vec3 target{0.0f, 2.0f, 0.0f};
-    float yaw = 25.0f * degrees;
-    float pitch = 8.0f * degrees;
-    float distance = 10.0f;
-    float fov_degrees = 30.0f;
-
-    Camera camera() const {
-        Camera c;
-        c.target = target;
-        c.eye = target + distance * glm::vec3(std::cos(pitch) * std::sin(yaw), std::sin(pitch),
-                                              std::cos(pitch) * std::cos(yaw));
-        c.vertical_fov_degrees = fov_degrees;
-        c.near_distance = 0.01f;
-        return c;
+// JSON text of a string: quotes, backslashes and control characters escaped.
+std::string json_string(const std::string& text) {
+    std::string out = "\"";
+    for (const char c : text) {
+        if (c == '"' || c == '\\') {
+            out += '\\';
+            out += c;
+        } else if (static_cast<unsigned char>(c) < 0x20) {
+            std::array<char, 8> code{};
+            std::snprintf(code.data(), code.size(), "\\u%04x", static_cast<unsigned>(c));
+            out += code.data();
+        } else {
+            out += c;
+        }
     }
-    void frame(const TreeModel& model, float aspect) {
-        const Camera framed = frame_points(model.mesh.positions, 25.0f, 8.0f, aspect);
-        target = framed.target;
-        distance = glm::length(framed.eye - framed.target);
-        yaw = 25.0f * degrees;
-        pitch = 8.0f * degrees;
-        fov_degrees = framed.vertical_fov_degrees;
-    }
-};
-
-// The camera's right and up vectors and the world size of one pixel at `depth`.
-struct ScreenFrame {
-    glm::vec3 right, up, forward;
-    float metres_per_pixel_per_depth;
-};
-
-ScreenFrame screen_frame(const Camera& camera, int framebuffer_height) {
-    ScreenFrame f;
-    f.forward = glm::normalize(camera.target - camera.eye);
-    f.right = glm::normalize(glm::cross(f.forward, camera.up));
-    f.up = glm::cross(f.right, f.forward);
-    f.metres_per_pixel_per_depth = 2.0f * std::tan(0.5f * camera.vertical_fov_degrees * degrees) /
-                                   static_cast<float>(std::max(framebuffer_height, 1));
-    return f;
+    return out + "\"";
 }
+
+std::string json_number(double value) {
+    if (!std::isfinite(value)) return "null";
+    std::array<char, 32> text{};
+    std::snprintf(text.data(), text.size(), "%.9g", value);
+    return text.data();
+}
+
+// "[a, b, ...]" of numbers.
+std::string json_array(std::initializer_list<double> values) {
+    std::string out = "[";
+    for (const double value : values) {
+        if (out.size() > 1) out += ", ";
+        out += json_number(value);
+    }
+    out += "]";
+    return out;
+}
+
+std::string json_vec3(glm::vec3 v) {
+    return json_array({v.x, v.y, v.z});
+}
+
+std::string json_rect(const WindowRect& r) {
+    return json_array({r.x, r.y, r.width, r.height});
+}
+
+// A named panel widget's rectangle in window pixels, for the state dump.
+struct WidgetRect {
+    const char* name;
+    WindowRect rect;
+};
 
 class Viewer {
 public:
@@ -106,10 +118,12 @@ public:
         playing_ = options.play;
         show_cages_ = options.show_cages;
         show_contacts_ = options.show_contacts;
+        smooth_shading_ = !options.flat_shading;
         std::snprintf(source_text_.data(), source_text_.size(), "%s", options.source.c_str());
         std::snprintf(edits_text_.data(), edits_text_.size(), "%s",
                       options.edits_path.empty() ? "edits.json" : options.edits_path.c_str());
         wind_ = settings_.wind;
+        widgets_.reserve(32);
     }
 
     Status load(const std::string& source) {
@@ -130,14 +144,49 @@ public:
         return run();
     }
 
+    // GLFW callbacks, one event each (installed before ImGui's, which chain to them).
+    static Viewer* of(GLFWwindow* window) {
+        return static_cast<Viewer*>(glfwGetWindowUserPointer(window));
+    }
+    static void on_cursor(GLFWwindow* window, double x, double y) {
+        if (Viewer* viewer = of(window)) viewer->input_.cursor_moved(x, y);
+    }
+    static void on_button(GLFWwindow* window, int button, int action, int mods) {
+        Viewer* viewer = of(window);
+        if (viewer == nullptr || (action != GLFW_PRESS && action != GLFW_RELEASE)) return;
+        MouseButton which = MouseButton::left;
+        if (button == GLFW_MOUSE_BUTTON_RIGHT)
+            which = MouseButton::right;
+        else if (button == GLFW_MOUSE_BUTTON_MIDDLE)
+            which = MouseButton::middle;
+        else if (button != GLFW_MOUSE_BUTTON_LEFT)
+            return;  // side buttons do nothing
+        viewer->input_.button(which, action == GLFW_PRESS, (mods & GLFW_MOD_SHIFT) != 0);
+    }
+    static void on_scroll(GLFWwindow* window, double /*x*/, double y) {
+        if (Viewer* viewer = of(window)) viewer->input_.scrolled(y);
+    }
+    static void on_key(GLFWwindow* window, int key, int /*scancode*/, int action, int /*mods*/) {
+        Viewer* viewer = of(window);
+        if (viewer == nullptr || action != GLFW_PRESS) return;
+        if (key == GLFW_KEY_SPACE) viewer->input_.key(Key::space, true);
+        if (key == GLFW_KEY_ESCAPE) viewer->input_.key(Key::escape, true);
+    }
+
 private:
     Status adopt(TreeModel model, const std::string& source);
     Status rebuild_kind();
-    void handle_input();
+    void prepare_input();
+    void apply_input();
     void update_simulation(double frame_seconds);
     void update_overlays();
     void draw_panel();
-    void pick(double x, double y);
+    void note_widget(const char* name) {
+        const ImVec2 min = ImGui::GetItemRectMin(), max = ImGui::GetItemRectMax();
+        widgets_.push_back({name, {min.x, min.y, max.x - min.x, max.y - min.y}});
+    }
+    std::string state_json(const ViewerReport& report) const;
+    Status write_state(const std::string& path, const ViewerReport& report) const;
     void set_message(const std::string& text, bool error) {
         message_ = text;
         message_is_error_ = error;
@@ -159,7 +208,7 @@ private:
     std::unique_ptr<CollisionDetector> collisions_;
     FrameCollisions contacts_;
     std::string source_;
-    OrbitCamera orbit_;
+    CameraController input_;
     DrawSettings draw_;
 
     double time_ = 0.0;
@@ -170,28 +219,22 @@ private:
     int cage_levels_ = 3;
     bool show_skeleton_ = false;
     bool show_contacts_ = false;
+    bool smooth_shading_ = true;
     bool edit_mode_ = false;
     bool ring_mode_ = false;
     float w_ = 0.2f;
     float wind_direction_degrees_ = 0.0f;
 
-    // Picking and dragging.
-    std::int32_t picked_cage_ = -1;
-    std::vector<std::uint32_t> picked_vertices_;
-    bool dragging_ = false;
-    bool orbiting_ = false;
-    bool panning_ = false;
-    double last_x_ = 0.0, last_y_ = 0.0;
-
     std::vector<glm::vec3> line_points_, line_colours_, contact_points_;
+    std::vector<WidgetRect> widgets_;         // this frame's named widgets
+    std::array<WindowRect, 1> ui_windows_{};  // the panel, for input blocking
     std::array<char, 512> source_text_{};
     std::array<char, 512> edits_text_{};
     std::string message_;
     bool message_is_error_ = false;
     double fps_ = 0.0;
-
-public:
-    double scroll_ = 0.0;  // accumulated by the scroll callback
+    double normals_seconds_ = 0.0;  // summed over the frames with smooth shading
+    std::int64_t normals_frames_ = 0;
 };
 
 Status Viewer::adopt(TreeModel model, const std::string& source) {
@@ -199,19 +242,20 @@ Status Viewer::adopt(TreeModel model, const std::string& source) {
     if (!tree) return tree.error();
     if (Status set = renderer_.set_tree(tree->model().mesh, &tree->timeline().binding()); !set)
         return set;
+    input_.set_cages(nullptr, {}, 0);  // the old tree's cages go with it
     tree_.emplace(std::move(tree).value());
     wireframe_ = std::make_unique<CageWireframe>(tree_->timeline().rig());
     skeleton_ = std::make_unique<SkeletonOverlay>(tree_->model());
     collisions_.reset();
     contacts_.contacts.clear();
     source_ = source;
-    picked_cage_ = -1;
-    picked_vertices_.clear();
     w_ = settings_.global_weight;
     int width = 0, height = 0;
     glfwGetFramebufferSize(context_.window(), &width, &height);
-    orbit_.frame(tree_->model(),
-                 static_cast<float>(std::max(width, 1)) / static_cast<float>(std::max(height, 1)));
+    input_.orbit().frame(
+        tree_->model().mesh.positions,
+        static_cast<float>(std::max(width, 1)) / static_cast<float>(std::max(height, 1)));
+    input_.set_scene_radius(renderer_.scene_radius());
     draw_.ground_height = mesh_bounds(tree_->model().mesh).min.y;
     time_ = 0.0;
     return tree_->advance_to(0.0);
@@ -219,117 +263,61 @@ Status Viewer::adopt(TreeModel model, const std::string& source) {
 
 Status Viewer::rebuild_kind() {
     TreeModel model = tree_->model();
+    const CageRig old_rig = tree_->timeline().rig();
     std::vector<CageEdit> edits = tree_->edits();
     const double time = time_;
     if (Status adopted = adopt(std::move(model), source_); !adopted) return adopted;
-    if (settings_.kind == ClipKind::wind && !edits.empty())
-        if (Status kept = tree_->set_edits(std::move(edits)); !kept) return kept;
+    // The wind and growth rigs differ in depth: an edit moves to the cage of the same branch
+    // (same segments, so the same vertex numbering) or is dropped.
+    const CageRig& rig = tree_->timeline().rig();
+    std::vector<CageEdit> kept;
+    for (CageEdit& edit : edits) {
+        if (edit.cage >= old_rig.cages.size()) continue;
+        const std::uint32_t branch = old_rig.cages[edit.cage].branch;
+        for (std::uint32_t c = 0; c < rig.cages.size(); ++c)
+            if (rig.cages[c].branch == branch &&
+                rig.cages[c].vertex_count == old_rig.cages[edit.cage].vertex_count) {
+                edit.cage = c;
+                kept.push_back(std::move(edit));
+                break;
+            }
+    }
+    const std::size_t dropped = edits.size() - kept.size();
+    if (Status set = tree_->set_edits(std::move(kept)); !set) return set;
+    if (dropped > 0)
+        set_message(std::to_string(dropped) + " cage edits dropped: their cages are not in the " +
+                        (settings_.kind == ClipKind::growth ? "growth" : "wind") + " rig",
+                    true);
     time_ = std::min(time, clip_seconds());
     return tree_->advance_to(time_);
 }
 
-void Viewer::pick(double x, double y) {
-    picked_cage_ = -1;
-    picked_vertices_.clear();
+// Before the frame's events: what the controller picks from and what the UI holds.
+void Viewer::prepare_input() {
     int width = 0, height = 0;
-    glfwGetFramebufferSize(context_.window(), &width, &height);
-    int window_width = 0, window_height = 0;
-    glfwGetWindowSize(context_.window(), &window_width, &window_height);
-    const float scale_x = static_cast<float>(width) / static_cast<float>(std::max(window_width, 1));
-    const float scale_y =
-        static_cast<float>(height) / static_cast<float>(std::max(window_height, 1));
-    const glm::vec2 cursor(static_cast<float>(x) * scale_x, static_cast<float>(y) * scale_y);
-    const Camera camera = orbit_.camera();
-    const CageRig& rig = tree_->timeline().rig();
-    const std::span<const float> cages = tree_->cage_positions();
-    float best = 14.0f * scale_x;  // pick radius [pixels]
-    for (std::size_t c = 0; c < rig.cages.size(); ++c) {
-        if (rig.cages[c].level >= cage_levels_) continue;
-        for (std::uint32_t k = 0; k < rig.cages[c].vertex_count; ++k) {
-            const std::size_t i = rig.vertex_index(c, k);
-            const glm::vec3 p(cages[3 * i], cages[3 * i + 1], cages[3 * i + 2]);
-            const std::optional<glm::vec2> pixel = project_to_pixel(camera, width, height, p);
-            if (!pixel) continue;
-            const float distance = glm::length(*pixel - cursor);
-            if (distance < best) {
-                best = distance;
-                picked_cage_ = static_cast<std::int32_t>(c);
-                picked_vertices_.assign(1, k);
-            }
-        }
-    }
-    if (picked_cage_ < 0 || !ring_mode_) return;
-    const std::uint32_t cage = static_cast<std::uint32_t>(picked_cage_);
-    for (int slice = 0; slice <= rig.cages[cage].segments; ++slice) {
-        std::vector<std::uint32_t> ring = cage_ring_vertices(rig, cage, slice);
-        if (std::find(ring.begin(), ring.end(), picked_vertices_.front()) != ring.end()) {
-            picked_vertices_ = std::move(ring);
-            return;
-        }
-    }
+    glfwGetWindowSize(context_.window(), &width, &height);
+    input_.set_viewport(width, height);
+    input_.set_edit_mode(edit_mode_ && tree_.has_value(), ring_mode_);
+    if (tree_) input_.set_cages(&tree_->timeline().rig(), tree_->cage_positions(), cage_levels_);
+    // A held widget claims the mouse anywhere; the panel's rectangle claims presses on it.
+    // ImGui's own WantCaptureMouse is left out: it comes from the last frame's cursor, which
+    // may have left the panel since.
+    const ImGuiIO& io = ImGui::GetIO();
+    input_.set_ui_capture(ImGui::IsAnyItemActive(), io.WantCaptureKeyboard, ui_windows_);
 }
 
-void Viewer::handle_input() {
-    GLFWwindow* window = context_.window();
-    double x = 0.0, y = 0.0;
-    glfwGetCursorPos(window, &x, &y);
-    const double dx = x - last_x_, dy = y - last_y_;
-    last_x_ = x;
-    last_y_ = y;
-    const ImGuiIO& io = ImGui::GetIO();
-    const bool left = glfwGetMouseButton(window, GLFW_MOUSE_BUTTON_LEFT) == GLFW_PRESS;
-    const bool right = glfwGetMouseButton(window, GLFW_MOUSE_BUTTON_RIGHT) == GLFW_PRESS ||
-                       glfwGetMouseButton(window, GLFW_MOUSE_BUTTON_MIDDLE) == GLFW_PRESS;
-    const bool shift = glfwGetKey(window, GLFW_KEY_LEFT_SHIFT) == GLFW_PRESS ||
-                       glfwGetKey(window, GLFW_KEY_RIGHT_SHIFT) == GLFW_PRESS;
-    const bool idle = !dragging_ && !orbiting_ && !panning_;
-    if (idle && !io.WantCaptureMouse && left) {
-        if (edit_mode_ && tree_ && settings_.kind == ClipKind::wind) {
-            pick(x, y);
-            dragging_ = picked_cage_ >= 0;
-        }
-        if (!dragging_) (shift ? panning_ : orbiting_) = true;
-    } else if (idle && !io.WantCaptureMouse && right) {
-        panning_ = true;
-    }
-    if (!left && !right) dragging_ = orbiting_ = panning_ = false;
-
-    int width = 0, height = 0, window_width = 0, window_height = 0;
-    glfwGetFramebufferSize(window, &width, &height);
-    glfwGetWindowSize(window, &window_width, &window_height);
-    const float pixel_scale =
-        static_cast<float>(height) / static_cast<float>(std::max(window_height, 1));
-    const Camera camera = orbit_.camera();
-    const ScreenFrame frame = screen_frame(camera, height);
-    if (orbiting_) {
-        orbit_.yaw -= static_cast<float>(dx) * 0.008f;
-        orbit_.pitch = std::clamp(orbit_.pitch + static_cast<float>(dy) * 0.008f, -80.0f * degrees,
-                                  85.0f * degrees);
-    } else if (panning_) {
-        const float metres = orbit_.distance * frame.metres_per_pixel_per_depth * pixel_scale;
-        orbit_.target +=
-            metres * (-static_cast<float>(dx) * frame.right + static_cast<float>(dy) * frame.up);
-    } else if (dragging_ && (dx != 0.0 || dy != 0.0) && picked_cage_ >= 0) {
-        // Move the picked vertices in the plane facing the camera through the first of them.
-        const std::span<const float> cages = tree_->cage_positions();
-        const std::size_t i = tree_->timeline().rig().vertex_index(
-            static_cast<std::size_t>(picked_cage_), picked_vertices_.front());
-        const glm::vec3 p(cages[3 * i], cages[3 * i + 1], cages[3 * i + 2]);
-        const float depth = std::max(glm::dot(p - camera.eye, frame.forward), 1e-3f);
-        const float metres = depth * frame.metres_per_pixel_per_depth * pixel_scale;
-        const glm::vec3 delta =
-            metres * (static_cast<float>(dx) * frame.right - static_cast<float>(dy) * frame.up);
-        if (Status dragged =
-                tree_->drag(static_cast<std::uint32_t>(picked_cage_), picked_vertices_, delta);
-            !dragged)
-            set_message(dragged.error().message, true);
-    }
-    if (scroll_ != 0.0 && !io.WantCaptureMouse)
-        orbit_.distance =
-            std::clamp(orbit_.distance * std::pow(0.9f, static_cast<float>(scroll_)), 0.05f, 1e4f);
-    scroll_ = 0.0;
-    if (!io.WantCaptureKeyboard && ImGui::IsKeyPressed(ImGui::GetKeyIndex(ImGuiKey_Space), false))
+// After the frame's events: the drag goes into the edits, space and Escape take effect.
+void Viewer::apply_input() {
+    for (int toggles = input_.take_play_toggles(); toggles > 0; --toggles)
         playing_ = !playing_;
+    if (input_.quit_requested()) glfwSetWindowShouldClose(context_.window(), GLFW_TRUE);
+    const glm::vec3 delta = input_.take_drag_delta();
+    const CageSelection& picked = input_.selection();
+    if (!tree_ || picked.cage < 0 || delta == glm::vec3(0.0f)) return;
+    if (Status dragged =
+            tree_->drag(static_cast<std::uint32_t>(picked.cage), picked.vertices, delta);
+        !dragged)
+        set_message(dragged.error().message, true);
 }
 
 void Viewer::update_simulation(double frame_seconds) {
@@ -340,9 +328,21 @@ void Viewer::update_simulation(double frame_seconds) {
     }
     if (Status advanced = tree_->advance_to(time_); !advanced)
         set_message(advanced.error().message, true);
+    // Smooth shading: the CPU deformer's normals (for a growth clip the same pass gives the
+    // positions, which that clip draws anyway).
+    std::span<const float> normals;
+    const auto started = std::chrono::steady_clock::now();
+    if (smooth_shading_) normals = tree_->cpu_normals();
     Status uploaded = tree_->gpu_deformable() ? renderer_.set_controls(tree_->controls())
                                               : renderer_.set_positions(tree_->cpu_positions());
     if (!uploaded) set_message(uploaded.error().message, true);
+    if (smooth_shading_) {
+        if (Status set = renderer_.set_normals(normals); !set)
+            set_message(set.error().message, true);
+        normals_seconds_ +=
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+        ++normals_frames_;
+    }
 }
 
 void Viewer::update_overlays() {
@@ -376,11 +376,12 @@ void Viewer::update_overlays() {
         }
     }
     // The picked vertices, as dots.
-    if (edit_mode_ && picked_cage_ >= 0) {
+    const CageSelection& picked = input_.selection();
+    if (edit_mode_ && picked.cage >= 0) {
         const std::span<const float> cages = tree_->cage_positions();
-        for (std::uint32_t k : picked_vertices_) {
+        for (std::uint32_t k : picked.vertices) {
             const std::size_t i =
-                tree_->timeline().rig().vertex_index(static_cast<std::size_t>(picked_cage_), k);
+                tree_->timeline().rig().vertex_index(static_cast<std::size_t>(picked.cage), k);
             contact_points_.emplace_back(cages[3 * i], cages[3 * i + 1], cages[3 * i + 2]);
         }
     }
@@ -391,6 +392,7 @@ void Viewer::draw_panel() {
     ImGui::SetNextWindowPos(ImVec2(10, 10), ImGuiCond_FirstUseEver);
     ImGui::SetNextWindowSize(ImVec2(340, 0), ImGuiCond_FirstUseEver);
     ImGui::Begin("treecage");
+    widgets_.clear();
     ImGui::Text("%.0f frames/s  (%.2f ms)", fps_, fps_ > 0.0 ? 1000.0 / fps_ : 0.0);
     if (tree_)
         ImGui::Text("%s: %zu vertices, %zu cages", source_.c_str(),
@@ -398,7 +400,9 @@ void Viewer::draw_panel() {
 
     ImGui::InputText("tree", source_text_.data(), source_text_.size());
     ImGui::SameLine();
-    if (ImGui::Button("Load")) {
+    const bool load_clicked = ImGui::Button("Load");
+    note_widget("load");
+    if (load_clicked) {
         if (Status loaded = load(source_text_.data()); !loaded)
             set_message("cannot load: " + loaded.error().message, true);
         else
@@ -407,6 +411,7 @@ void Viewer::draw_panel() {
 
     if (ImGui::CollapsingHeader("Playback", ImGuiTreeNodeFlags_DefaultOpen)) {
         if (ImGui::Button(playing_ ? "Pause" : "Play")) playing_ = !playing_;
+        note_widget("play");
         ImGui::SameLine();
         ImGui::SliderFloat("speed", &speed_, 0.0f, 4.0f);
         float time = static_cast<float>(time_);
@@ -414,7 +419,9 @@ void Viewer::draw_panel() {
         if (ImGui::SliderFloat(label, &time, 0.0f, static_cast<float>(clip_seconds())))
             time_ = static_cast<double>(time);
         bool growth = settings_.kind == ClipKind::growth;
-        if (ImGui::Checkbox("growth clip (seedling to tree)", &growth) && tree_) {
+        const bool growth_clicked = ImGui::Checkbox("growth clip (seedling to tree)", &growth);
+        note_widget("growth clip");
+        if (growth_clicked && tree_) {
             settings_.kind = growth ? ClipKind::growth : ClipKind::wind;
             if (Status rebuilt = rebuild_kind(); !rebuilt)
                 set_message(rebuilt.error().message, true);
@@ -451,31 +458,47 @@ void Viewer::draw_panel() {
     }
     if (ImGui::CollapsingHeader("Show", ImGuiTreeNodeFlags_DefaultOpen)) {
         ImGui::Checkbox("leaves", &show_leaves_);
+        note_widget("leaves");
         ImGui::SameLine();
         ImGui::Checkbox("skeleton", &show_skeleton_);
         ImGui::Checkbox("cages", &show_cages_);
+        note_widget("cages");
         ImGui::SameLine();
         ImGui::SliderInt("levels", &cage_levels_, 1, 8);
         if (ImGui::Checkbox("collision contacts (red)", &show_contacts_) && !show_contacts_)
             contacts_.contacts.clear();
         if (show_contacts_) ImGui::Text("%zu contacts", contacts_.contacts.size());
+        ImGui::Checkbox("smooth shading", &smooth_shading_);
+        note_widget("smooth shading");
+        if (smooth_shading_ && normals_frames_ > 0) {
+            ImGui::SameLine();
+            ImGui::Text("normals %.2f ms",
+                        1e3 * normals_seconds_ / static_cast<double>(normals_frames_));
+        }
     }
     if (ImGui::CollapsingHeader("Edit cages", ImGuiTreeNodeFlags_DefaultOpen)) {
         ImGui::Checkbox("drag cage vertices", &edit_mode_);
+        note_widget("drag cage vertices");
         ImGui::SameLine();
         ImGui::Checkbox("whole ring", &ring_mode_);
+        note_widget("whole ring");
         if (tree_) {
             ImGui::Text("%zu edits", tree_->edits().size());
             ImGui::SameLine();
-            if (ImGui::Button("Undo") && !tree_->edits().empty()) {
+            const bool undo = ImGui::Button("Undo");
+            note_widget("undo");
+            if (undo && !tree_->edits().empty()) {
                 std::vector<CageEdit> edits = tree_->edits();
                 edits.pop_back();
                 (void)tree_->set_edits(std::move(edits));
             }
             ImGui::SameLine();
             if (ImGui::Button("Clear")) (void)tree_->set_edits({});
+            note_widget("clear");
             ImGui::InputText("file", edits_text_.data(), edits_text_.size());
-            if (ImGui::Button("Save edits")) {
+            const bool save = ImGui::Button("Save edits");
+            note_widget("save edits");
+            if (save) {
                 const std::string path = edits_text_.data();
                 const std::string json = cage_edits_json(tree_->edits());
                 Status saved = write_file_atomically(path, [&](std::ostream& out) -> Status {
@@ -493,7 +516,9 @@ void Viewer::draw_panel() {
                                 false);
             }
             ImGui::SameLine();
-            if (ImGui::Button("Load edits")) {
+            const bool load_edits = ImGui::Button("Load edits");
+            note_widget("load edits");
+            if (load_edits) {
                 Result<std::vector<CageEdit>> edits =
                     read_cage_edits(edits_text_.data(), tree_->timeline().rig(), tree_->model());
                 if (!edits)
@@ -514,8 +539,70 @@ void Viewer::draw_panel() {
     }
     ImGui::TextDisabled(
         "left drag: orbit (edit mode: drag a cage vertex)  right or shift drag: "
-        "pan  wheel: zoom  space: play/pause");
+        "pan  wheel: zoom  space: play/pause  Escape: quit");
+    const ImVec2 position = ImGui::GetWindowPos(), size = ImGui::GetWindowSize();
+    ui_windows_[0] = {position.x, position.y, size.x, size.y};
     ImGui::End();
+}
+
+std::string Viewer::state_json(const ViewerReport& report) const {
+    GLFWwindow* window = context_.window();
+    int x = 0, y = 0, width = 0, height = 0, fb_width = 0, fb_height = 0;
+    glfwGetWindowPos(window, &x, &y);
+    glfwGetWindowSize(window, &width, &height);
+    glfwGetFramebufferSize(window, &fb_width, &fb_height);
+    const OrbitCamera& orbit = input_.orbit();
+    const Camera camera = orbit.camera();
+    std::string json = "{\n";
+    json += "  \"frames\": " + std::to_string(report.frames) + ",\n";
+    json += "  \"time\": " + json_number(time_) + ",\n";
+    json += "  \"playing\": " + std::string(playing_ ? "true" : "false") + ",\n";
+    json +=
+        "  \"clip\": " + json_string(settings_.kind == ClipKind::growth ? "grow" : "wind") + ",\n";
+    json += "  \"window\": {\"x\": " + std::to_string(x) + ", \"y\": " + std::to_string(y) +
+            ", \"width\": " + std::to_string(width) + ", \"height\": " + std::to_string(height) +
+            "},\n";
+    json += "  \"framebuffer\": {\"width\": " + std::to_string(fb_width) +
+            ", \"height\": " + std::to_string(fb_height) + "},\n";
+    json += "  \"camera\": {\"target\": " + json_vec3(orbit.target) +
+            ", \"eye\": " + json_vec3(camera.eye) + ", \"yaw\": " + json_number(orbit.yaw) +
+            ", \"pitch\": " + json_number(orbit.pitch) +
+            ", \"distance\": " + json_number(orbit.distance) +
+            ", \"fov_degrees\": " + json_number(orbit.fov_degrees) +
+            ", \"scene_radius\": " + json_number(renderer_.scene_radius()) + "},\n";
+    json += "  \"edit_mode\": " + std::string(edit_mode_ ? "true" : "false") +
+            ", \"ring_mode\": " + std::string(ring_mode_ ? "true" : "false") +
+            ", \"smooth_shading\": " + std::string(smooth_shading_ ? "true" : "false") +
+            ", \"cage_levels\": " + std::to_string(cage_levels_) + ",\n";
+    const CageSelection& picked = input_.selection();
+    json += "  \"selection\": {\"cage\": " + std::to_string(picked.cage) + ", \"vertices\": [";
+    for (std::size_t i = 0; i < picked.vertices.size(); ++i) {
+        if (i > 0) json += ", ";
+        json += std::to_string(picked.vertices[i]);
+    }
+    json += "]},\n";
+    json += "  \"panel\": " + json_rect(ui_windows_[0]) + ",\n";
+    json += "  \"widgets\": {";
+    for (std::size_t i = 0; i < widgets_.size(); ++i) {
+        if (i > 0) json += ", ";
+        json += json_string(widgets_[i].name);
+        json += ": ";
+        json += json_rect(widgets_[i].rect);
+    }
+    json += "},\n";
+    json += "  \"message\": " + json_string(message_) +
+            ", \"message_is_error\": " + std::string(message_is_error_ ? "true" : "false") + ",\n";
+    json +=
+        "  \"edits\": " + (tree_ ? cage_edits_json(tree_->edits()) : std::string("[]")) + "\n}\n";
+    return json;
+}
+
+Status Viewer::write_state(const std::string& path, const ViewerReport& report) const {
+    const std::string json = state_json(report);
+    return write_file_atomically(path, [&](std::ostream& out) -> Status {
+        out << json;
+        return ok_status();
+    });
 }
 
 Result<ViewerReport> Viewer::run() {
@@ -528,7 +615,9 @@ Result<ViewerReport> Viewer::run() {
     int fps_window_frames = 0;
     while (!glfwWindowShouldClose(window) &&
            (options_.max_frames < 0 || report.frames < options_.max_frames)) {
-        glfwPollEvents();
+        prepare_input();
+        glfwPollEvents();  // the callbacks hand every event to input_
+        apply_input();
         const auto now = std::chrono::steady_clock::now();
         const double wall = std::chrono::duration<double>(now - last).count();
         last = now;
@@ -541,7 +630,6 @@ Result<ViewerReport> Viewer::run() {
         ImGui_ImplOpenGL3_NewFrame();
         ImGui_ImplGlfw_NewFrame();
         ImGui::NewFrame();
-        handle_input();
         update_simulation(options_.fixed_frame_seconds > 0.0 ? options_.fixed_frame_seconds
                                                              : std::min(wall, 0.1));
         update_overlays();
@@ -553,8 +641,9 @@ Result<ViewerReport> Viewer::run() {
         if (width > 0 && height > 0) {
             draw_.width = width;
             draw_.height = height;
-            draw_.camera = orbit_.camera();
+            draw_.camera = input_.camera();
             draw_.show_leaves = show_leaves_;
+            draw_.smooth_shading = smooth_shading_;
             draw_.show_lines = !line_points_.empty();
             draw_.show_points = !contact_points_.empty();
             glBindFramebuffer(GL_FRAMEBUFFER, 0);
@@ -563,6 +652,13 @@ Result<ViewerReport> Viewer::run() {
         ImGui_ImplOpenGL3_RenderDrawData(ImGui::GetDrawData());
         glfwSwapBuffers(window);
         ++report.frames;
+        // The ready state once the panel has its size (ImGui sizes a new window over its first
+        // frames), or after the last frame of a shorter run.
+        const bool final_frame = options_.max_frames >= 0 && report.frames == options_.max_frames;
+        if ((report.frames == ready_frame || (final_frame && report.frames < ready_frame)) &&
+            !options_.ready_path.empty())
+            if (Status written = write_state(options_.ready_path, report); !written)
+                return written.error();
     }
     report.seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
@@ -571,11 +667,22 @@ Result<ViewerReport> Viewer::run() {
     report.simulated_seconds = time_;
     report.contacts = contacts_.contacts.size();
     report.edits = tree_ ? tree_->edits().size() : 0;
+    report.normals_milliseconds =
+        normals_frames_ > 0 ? 1e3 * normals_seconds_ / static_cast<double>(normals_frames_) : 0.0;
+    if (!options_.state_path.empty())
+        if (Status written = write_state(options_.state_path, report); !written)
+            return written.error();
+    if (!options_.save_edits_path.empty() && tree_) {
+        const std::string json = cage_edits_json(tree_->edits());
+        if (Status saved = write_file_atomically(options_.save_edits_path,
+                                                 [&](std::ostream& out) -> Status {
+                                                     out << json;
+                                                     return ok_status();
+                                                 });
+            !saved)
+            return saved.error();
+    }
     return report;
-}
-
-void on_scroll(GLFWwindow* window, double /*x*/, double y) {
-    if (auto* viewer = static_cast<Viewer*>(glfwGetWindowUserPointer(window))) viewer->scroll_ += y;
 }
 
 }  // namespace
@@ -593,21 +700,30 @@ Result<ViewerReport> run_viewer(const ViewerOptions& options) {
     if (!renderer) return renderer.error();
     auto viewer = std::make_unique<Viewer>(options, *context, std::move(renderer).value());
     if (Status loaded = viewer->load(options.source); !loaded) return loaded.error();
-    // Our scroll callback first: ImGui's backend chains to it.
-    glfwSetWindowUserPointer(context->window(), viewer.get());
-    glfwSetScrollCallback(context->window(), on_scroll);
+    // Our callbacks first: ImGui's backend chains to the button, scroll and key ones (it polls
+    // the cursor position itself).
+    GLFWwindow* window = context->window();
+    glfwSetWindowUserPointer(window, viewer.get());
+    glfwSetCursorPosCallback(window, &Viewer::on_cursor);
+    glfwSetMouseButtonCallback(window, &Viewer::on_button);
+    glfwSetScrollCallback(window, &Viewer::on_scroll);
+    glfwSetKeyCallback(window, &Viewer::on_key);
 
     IMGUI_CHECKVERSION();
     ImGui::CreateContext();
     ImGui::GetIO().IniFilename = nullptr;  // no imgui.ini in the working folder
     ImGui::StyleColorsDark();
-    ImGui_ImplGlfw_InitForOpenGL(context->window(), true);
+    ImGui_ImplGlfw_InitForOpenGL(window, true);
     ImGui_ImplOpenGL3_Init("#version 330");
     Result<ViewerReport> report = viewer->run_with_edits();
     ImGui_ImplOpenGL3_Shutdown();
     ImGui_ImplGlfw_Shutdown();
     ImGui::DestroyContext();
-    glfwSetWindowUserPointer(context->window(), nullptr);
+    glfwSetCursorPosCallback(window, nullptr);
+    glfwSetMouseButtonCallback(window, nullptr);
+    glfwSetScrollCallback(window, nullptr);
+    glfwSetKeyCallback(window, nullptr);
+    glfwSetWindowUserPointer(window, nullptr);
     viewer.reset();  // GL objects go while the context is current
     return report;
 }

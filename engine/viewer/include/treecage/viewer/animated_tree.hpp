@@ -5,9 +5,12 @@
 //
 // Wind clips: the springs are stepped here with the current WindField, so changing the wind
 // keeps the running state (the branches carry on from where they are). Frame controls are the
-// springs' controls plus the edits' controls (the deformer is linear in them). Growth clips go
-// through Timeline::advance_to (its growth maps need the CPU deformer); changing their wind or
-// w rebuilds the timeline and re-simulates to the current time. Edits apply to wind clips.
+// springs' controls plus the edits' controls (the deformer is linear in them). Growth clips
+// step the timeline's springs (Timeline::simulate_to, with the growth loads) and make the frame
+// here: the same springs + edits controls through the CPU deformer, then the growth maps of the
+// edited cages, so edits apply to growth playback as well (an edit moves the full-grown cage;
+// the growing branch carries it, scaled by its growth). Changing a growth clip's wind or w
+// rebuilds the timeline and re-simulates to the current time.
 
 #include <cstdint>
 #include <memory>
@@ -51,8 +54,11 @@ public:
     /// a cage or vertex the rig does not have.
     Status set_edits(std::vector<CageEdit> edits);
     const std::vector<CageEdit>& edits() const { return edits_; }
-    /// Moves the vertices of one cage by `delta` [m, world frame]: merged into the last edit if
-    /// that one moved the same vertices, else a new edit. Errors as set_edits.
+    /// Moves the vertices of one cage by `delta` [m, world frame, as the cage is shown by
+    /// cage_positions()]: merged into the last edit if that one moved the same vertices, else a
+    /// new edit. Growth clips: the delta is taken back through the cage's growth map (its
+    /// linear part), so the shown vertex moves by `delta`. Errors as set_edits, and a growth
+    /// cage whose branch has not grown yet (its map is singular).
     Status drag(std::uint32_t cage, std::span<const std::uint32_t> vertices, glm::vec3 delta);
 
     /// True for a wind clip: the frame is `controls()` for GPU deformation. False for a growth
@@ -60,11 +66,16 @@ public:
     bool gpu_deformable() const;
     /// This frame's deformer controls, #K×3 (springs + edits).
     std::span<const float> controls() const { return controls_; }
-    /// This frame's absolute cage vertex positions, #K×3 (the rig's flat layout).
+    /// This frame's absolute cage vertex positions, #K×3 (the rig's flat layout); growth clips:
+    /// each cage mapped by its branch's growth map, as the growing tree is drawn.
     std::span<const float> cage_positions() const { return cage_positions_; }
     /// This frame's mesh positions from the CPU deformer (#V×3), computed on first use after a
-    /// change (wind clips: a DeformJob over controls(); growth clips: the timeline's).
+    /// change (a DeformJob over controls(); growth clips: then the growth maps).
     std::span<const float> cpu_positions();
+    /// This frame's mesh normals (#V×3, unit), computed with the positions on first use after a
+    /// change (DeformJob's normal path, exact at rest and for rigid motions; growth clips: then
+    /// the growth maps' cofactors).
+    std::span<const float> cpu_normals();
 
     const TreeModel& model() const { return *model_; }
     const Timeline& timeline() const { return *timeline_; }
@@ -77,6 +88,7 @@ private:
     Status rebuild();
     Status recompute_edit_controls();
     void compute_frame();
+    void compute_cpu_frame(bool normals);
 
     std::unique_ptr<TreeModel> model_;
     TimelineSettings settings_;
@@ -84,9 +96,13 @@ private:
     std::unique_ptr<WindField> wind_;
     std::unique_ptr<CageCarrier> carrier_;
     std::vector<CageEdit> edits_;
-    std::vector<float> controls_, cage_positions_, positions_;
+    std::vector<float> controls_, cage_positions_, positions_, normals_;
     std::vector<float> edit_offsets_, edit_controls_, edit_scratch_;
+    // Growth clips: per branch λ and σ, per cage its growth maps, the cages before them.
+    std::vector<float> length_fractions_, radius_fractions_;
+    std::vector<float> growth_transforms_, growth_normal_transforms_, full_cage_positions_;
     bool positions_current_ = false;
+    bool normals_current_ = false;
     float height_ = 0.0f;
 };
 

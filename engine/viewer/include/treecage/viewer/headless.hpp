@@ -33,6 +33,8 @@ struct HeadlessRenderSettings {
     bool leaves = true;
     bool cages = false;     ///< cage wireframes, coloured by level
     bool skeleton = false;  ///< branch skeletons
+    /// Smooth: the CPU deformer's vertex normals; false: flat facets.
+    bool smooth_shading = true;
 
     std::string picture_path;   ///< a PNG of the frame at picture_time; empty = none
     double picture_time = 0.0;  ///< simulation time of the picture [s] (0 = rest / seedling)

@@ -1,10 +1,11 @@
 #pragma once
 // The tree on the GPU: its mesh in vertex buffers and its cage deformation done in the vertex
-// shader, the way engines skin characters. Per frame only the controls (#K×3 floats, the
-// binding's flat cage-vertex layout) go to the GPU; each vertex adds Σ W_vk · controls[k] to
-// its rest position, W being the binding's folded weights (Binding::vertex_weights), which are
-// uploaded once. docs/viewer.md has the buffer layout. Also draws the ground, the sky, overlay
-// lines (cages, skeleton) and dots (collision contacts), on screen or into an offscreen image.
+// shader, the way engines skin characters. Per frame the controls (#K×3 floats, the binding's
+// flat cage-vertex layout) go to the GPU, and for smooth shading the frame's normals (#V×3);
+// each vertex adds Σ W_vk · controls[k] to its rest position, W being the binding's folded
+// weights (Binding::vertex_weights), which are uploaded once. docs/viewer.md has the buffer
+// layout. Also draws the ground, the sky, overlay lines (cages, skeleton) and dots (collision
+// contacts), on screen or into an offscreen image.
 //
 // Every member function needs the GL context it was created in to be current.
 
@@ -32,6 +33,9 @@ struct DrawSettings {
     bool show_lines = true;   ///< the overlay lines set by set_lines()
     bool show_points = true;  ///< the overlay dots set by set_points()
     bool ground_plane = true;
+    /// Smooth: per-vertex normals (set_normals) interpolated over the triangles; off, or when
+    /// this frame has no normals, flat facets from the deformed surface itself.
+    bool smooth_shading = true;
     float ground_height = 0.0f;                     ///< y of the ground [m]
     glm::vec3 light_direction{-0.5f, 0.85f, 0.6f};  ///< toward the sun; need not be unit
     glm::vec3 bark_colour{0.40f, 0.31f, 0.24f};
@@ -66,6 +70,12 @@ public:
     /// Errors: a wrong size. Allocates nothing.
     Status set_positions(std::span<const float> positions);
 
+    /// This frame's vertex normals (#V×3, unit; e.g. the CPU deformer's), for smooth shading.
+    /// Give them after set_controls() / set_positions(), which make the previous normals stale
+    /// (the frame is then drawn flat). set_tree() starts with the mesh's own normals, if it has
+    /// them. Errors: a wrong size. Allocates nothing.
+    Status set_normals(std::span<const float> normals);
+
     /// Overlay lines: positions holds 2 points per segment, colours one sRGB colour per point.
     void set_lines(std::span<const glm::vec3> positions, std::span<const glm::vec3> colours);
     /// Overlay dots (e.g. collision contacts), drawn on top of everything.
@@ -73,7 +83,8 @@ public:
 
     /// Draws sky, ground, tree and overlays into the currently bound framebuffer, using the
     /// whole of width × height as the viewport. The projection is the software renderer's
-    /// (project_to_pixel gives where a point lands).
+    /// (project_to_pixel gives where a point lands); the matrix is view_projection_matrix()
+    /// of camera_controller.hpp.
     void draw(const DrawSettings& settings) const;
 
     /// Draws into an offscreen 4× multisampled target and reads it back: rows top to bottom,
@@ -86,6 +97,8 @@ public:
     Status read_back_positions(std::vector<float>& positions);
 
     std::size_t vertex_count() const;
+    /// The radius of the tree's rest bounds [m] (the projection's depth range uses it).
+    float scene_radius() const;
     /// True when the vertex shader deforms (set_controls() was the last update).
     bool gpu_deformation() const;
 

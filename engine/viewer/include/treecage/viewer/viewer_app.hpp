@@ -30,6 +30,15 @@ struct ViewerOptions {
     /// Fixed simulation step per frame [s] instead of wall time (reproducible headless runs);
     /// ≤ 0 = wall time.
     double fixed_frame_seconds = 0.0;
+    bool flat_shading = false;  ///< start with flat facets instead of smooth vertex normals
+    /// The viewer's state as JSON (camera, window, panel and widget rectangles, selection,
+    /// edits, message; docs/viewer.md) written at exit; empty = none.
+    std::string state_path;
+    /// The same state written once after the fourth frame is drawn (the panel has its size by
+    /// then), so that a script driving the window knows where things are; empty = none.
+    std::string ready_path;
+    /// The cage edits (EDITS.json) written at exit; empty = none.
+    std::string save_edits_path;
 };
 
 /// What a run did.
@@ -41,11 +50,15 @@ struct ViewerReport {
     std::string gl;                  ///< renderer, GL version
     std::size_t contacts = 0;        ///< collision contacts in the last frame (when shown)
     std::size_t edits = 0;           ///< cage edits at the end
+    /// Mean CPU time per frame of the normals for smooth shading (deformer with normals, growth
+    /// maps, upload) [ms]; 0 when flat.
+    double normals_milliseconds = 0.0;
 };
 
-/// Opens the window and runs until it is closed (or max_frames). Errors: no display (the message
-/// points to `treecage render`), the first tree fails to load or rig. Later load failures are
-/// shown in the panel and the viewer keeps running.
+/// Opens the window and runs until it is closed (Escape, or max_frames). Errors: no display (the
+/// message points to `treecage render`), the first tree fails to load or rig, a state or edits
+/// file that cannot be written at exit (the path). Later load failures are shown in the panel
+/// and the viewer keeps running.
 Result<ViewerReport> run_viewer(const ViewerOptions& options);
 
 }  // namespace treecage
