@@ -68,6 +68,7 @@ struct Crossing {
     glm::vec3 push_a{0.0f};  // unit: moves a out of b
     float depth = 0.0f;
     std::uint32_t vertex_a = 0, vertex_b = 0;
+    ContactPoint on_a, on_b;  // the crossing point on each branch's surface
 };
 
 bool crossing_before(const Crossing& x, const Crossing& y) {
@@ -176,6 +177,7 @@ struct RayContext {
     std::uint32_t overflow = 0;
     float t[max_hits_per_ray];
     std::uint32_t triangle[max_hits_per_ray];
+    float u[max_hits_per_ray], v[max_hits_per_ray];  // the hit's barycentric coordinates
 };
 
 // Intersection filter: records each hit on another branch's surface that is not a junction, and
@@ -195,6 +197,8 @@ void collect_crossings(const RTCFilterFunctionNArguments* args) {
         if (ray->count < max_hits_per_ray) {
             ray->t[ray->count] = t;
             ray->triangle[ray->count] = triangle;
+            ray->u[ray->count] = RTCHitN_u(args->hit, args->N, i);
+            ray->v[ray->count] = RTCHitN_v(args->hit, args->N, i);
             ++ray->count;
         } else {
             ++ray->overflow;
@@ -399,6 +403,8 @@ Status CollisionDetector::check(std::span<const float> positions, FrameCollision
             for (std::uint32_t j = i; j > 0 && ray.t[j] < ray.t[j - 1]; --j) {
                 std::swap(ray.t[j], ray.t[j - 1]);
                 std::swap(ray.triangle[j], ray.triangle[j - 1]);
+                std::swap(ray.u[j], ray.u[j - 1]);
+                std::swap(ray.v[j], ray.v[j - 1]);
             }
         glm::vec3 normal[max_hits_per_ray];
         bool entering[max_hits_per_ray];
@@ -447,6 +453,12 @@ Status CollisionDetector::check(std::span<const float> positions, FrameCollision
                     nearest = tri[k];
                 }
             }
+            // The crossing point as each surface has it: along the edge, and in the triangle
+            // (Embree's u, v: the point is (1 − u − v)·p0 + u·p1 + v·p2).
+            const float along = std::clamp(ray.t[i] / length, 0.0f, 1.0f);
+            const ContactPoint on_edge{{edge.v0, edge.v1, edge.v0}, {1.0f - along, along, 0.0f}};
+            const ContactPoint on_triangle{{tri[0], tri[1], tri[2]},
+                                           {1.0f - ray.u[i] - ray.v[i], ray.u[i], ray.v[i]}};
             // The edge's branch leaves the other's surface along that surface's normal.
             if (edge.branch < other) {
                 c.a = edge.branch;
@@ -454,12 +466,16 @@ Status CollisionDetector::check(std::span<const float> positions, FrameCollision
                 c.push_a = normal[i];
                 c.vertex_a = inside_vertex;
                 c.vertex_b = nearest;
+                c.on_a = on_edge;
+                c.on_b = on_triangle;
             } else {
                 c.a = other;
                 c.b = edge.branch;
                 c.push_a = -normal[i];
                 c.vertex_a = nearest;
                 c.vertex_b = inside_vertex;
+                c.on_a = on_triangle;
+                c.on_b = on_edge;
             }
             const std::uint64_t slot = d.crossing_count.fetch_add(1, std::memory_order_relaxed);
             if (slot < d.crossings.size()) d.crossings[slot] = c;
@@ -494,6 +510,8 @@ Status CollisionDetector::check(std::span<const float> positions, FrameCollision
                 contact.depth = c.depth;
                 contact.vertex_a = c.vertex_a;
                 contact.vertex_b = c.vertex_b;
+                contact.on_a = c.on_a;
+                contact.on_b = c.on_b;
             }
         }
         contact.crossings = static_cast<std::uint32_t>(end - i);
@@ -680,10 +698,8 @@ Result<CollisionResponse> CollisionResponse::create(const Binding& binding,
     const std::size_t most = binding.max_weights_per_vertex();
     response.controls_.resize(most);
     response.weights_.resize(most);
-    response.controls_b_.resize(most);
-    response.weights_b_.resize(most);
-    response.merged_controls_.resize(2 * most);
-    response.merged_weights_.resize(2 * most);
+    response.merged_controls_.resize(6 * most);
+    response.merged_weights_.resize(6 * most);
     return response;
 }
 
@@ -692,9 +708,16 @@ namespace {
 constexpr float max_projection_stretch = 4.0f;
 
 Status check_contacts(const FrameCollisions& frame, std::size_t vertex_count) {
+    const auto bad_point = [&](const ContactPoint& point) {
+        for (int corner = 0; corner < 3; ++corner)
+            if (point.vertices[corner] >= vertex_count || !std::isfinite(point.weights[corner]))
+                return true;
+        return false;
+    };
     for (const BranchContact& c : frame.contacts)
         if (c.vertex_a >= vertex_count || c.vertex_b >= vertex_count || !std::isfinite(c.depth) ||
-            !std::isfinite(c.normal.x) || !std::isfinite(c.normal.y) || !std::isfinite(c.normal.z))
+            !std::isfinite(c.normal.x) || !std::isfinite(c.normal.y) ||
+            !std::isfinite(c.normal.z) || bad_point(c.on_a) || bad_point(c.on_b))
             return error("collision response: contact of branches ", c.branch_a, " and ",
                          c.branch_b, " has a vertex out of range or a non-finite value");
     return ok_status();
@@ -720,24 +743,28 @@ Result<std::size_t> CollisionResponse::project(const FrameCollisions& frame,
         const float normal_length = glm::length(c.normal);
         if (!(normal_length > 0.5f)) continue;  // no direction to push along
         const glm::vec3 n = c.normal / normal_length;
-        // g = W_a − W_b over the union of the two vertices' controls.
-        const std::size_t count_a = binding_->vertex_weights(c.vertex_a, controls_, weights_);
-        const std::size_t count_b = binding_->vertex_weights(c.vertex_b, controls_b_, weights_b_);
+        // g = W(on_a) − W(on_b) over the union of the points' vertices' controls.
         std::size_t count = 0;
-        for (std::size_t i = 0; i < count_a; ++i) {
-            merged_controls_[count] = controls_[i];
-            merged_weights_[count++] = weights_[i];
-        }
-        for (std::size_t i = 0; i < count_b; ++i) {
-            std::size_t j = 0;
-            while (j < count && merged_controls_[j] != controls_b_[i])
-                ++j;
-            if (j == count) {
-                merged_controls_[count] = controls_b_[i];
-                merged_weights_[count++] = 0.0f;
+        const auto add = [&](const ContactPoint& point, float sign) {
+            for (int corner = 0; corner < 3; ++corner) {
+                const float share = sign * point.weights[corner];
+                if (share == 0.0f) continue;
+                const std::size_t entries =
+                    binding_->vertex_weights(point.vertices[corner], controls_, weights_);
+                for (std::size_t i = 0; i < entries; ++i) {
+                    std::size_t j = 0;
+                    while (j < count && merged_controls_[j] != controls_[i])
+                        ++j;
+                    if (j == count) {
+                        merged_controls_[count] = controls_[i];
+                        merged_weights_[count++] = 0.0f;
+                    }
+                    merged_weights_[j] += share * weights_[i];
+                }
             }
-            merged_weights_[j] -= weights_b_[i];
-        }
+        };
+        add(c.on_a, 1.0f);
+        add(c.on_b, -1.0f);
         float metric = 0.0f, approach = 0.0f, largest = 0.0f;
         for (std::size_t j = 0; j < count; ++j) {
             const std::uint32_t k = merged_controls_[j];

@@ -245,7 +245,8 @@ TEST(Collisions, AStormOnBirchCollidesAndABreezeDoesNot) {
 
 // The measure is frames with collisions (goal: −90 %); on this coarse tree the projection
 // leaves a few contacts in most frames (bench_collisions measures the 100k-triangle birch), so the
-// test holds what it does achieve here: most contacts gone, the motion otherwise kept.
+// test holds what it does achieve here: four fifths of the contacts gone (measured: 430 → 46),
+// the motion otherwise kept (measured: 1.7 cm of 1.37 m).
 TEST(Collisions, TheResponseRemovesMostContactsOfAStorm) {
     const TreeModel tree = dense_tree();
     WindClipSettings settings = collision_clip(WindSettings::storm());
@@ -285,8 +286,35 @@ TEST(Collisions, TheResponseRemovesMostContactsOfAStorm) {
                 contacts(without), contacts(with), without.worst_pairs().size(),
                 with.worst_pairs().size());
     ASSERT_GE(without.frames_with_collisions(), 5u);
-    EXPECT_LE(10 * contacts(with), 4 * contacts(without));
-    EXPECT_LT(change, 0.25 * motion);
+    EXPECT_LE(5 * contacts(with), contacts(without));
+    EXPECT_LT(change, 0.05 * motion);
+}
+
+TEST(Collisions, TheResponseClearsNineTenthsOfTheStormFramesOnAHundredThousandTriangleBirch) {
+    Result<TreeParameters> parameters = preset_parameters("birch");
+    ASSERT_TRUE(parameters);
+    GenerateOptions options;
+    options.detail = 1.0f;  // 97k bark triangles
+    options.leaves = false;
+    Result<TreeModel> tree = generate_tree(*parameters, options);
+    ASSERT_TRUE(tree);
+    WindClipSettings settings = collision_clip(WindSettings::storm());
+    settings.duration_seconds = 1.0;
+    CollisionReport without, with;
+    Result<BakedClip> plain = bake_wind_clip(*tree, settings, {}, &without);
+    ASSERT_TRUE(plain) << plain.error().message;
+    settings.collisions.response = true;
+    Result<BakedClip> pushed = bake_wind_clip(*tree, settings, {}, &with);
+    ASSERT_TRUE(pushed) << pushed.error().message;
+    std::printf(
+        "storm, %zu triangles: %llu of %llu frames collide without the response, %llu "
+        "with\n",
+        tree->mesh.triangle_count(),
+        static_cast<unsigned long long>(without.frames_with_collisions()),
+        static_cast<unsigned long long>(without.frame_count()),
+        static_cast<unsigned long long>(with.frames_with_collisions()));
+    ASSERT_GE(without.frames_with_collisions(), 10u);
+    EXPECT_LE(10 * with.frames_with_collisions(), without.frames_with_collisions());
 }
 
 TEST(Collisions, AProjectionSeparatesTheContactByItsDepthAndStopsTheApproach) {
@@ -308,32 +336,41 @@ TEST(Collisions, AProjectionSeparatesTheContactByItsDepthAndStopsTheApproach) {
     c.depth = 0.01f;
     c.normal = {0, 0, 1};
     c.vertex_a = 20;  // limb 1's ring vertices
-    c.vertex_b = static_cast<std::uint32_t>(model.mesh.vertex_count() - 30);
+    const auto last = static_cast<std::uint32_t>(model.mesh.vertex_count());
+    c.vertex_b = last - 30;
+    // The crossing points: midway along an edge of limb 1, inside a triangle of limb 2.
+    c.on_a = {{20, 21, 20}, {0.5f, 0.5f, 0.0f}};
+    c.on_b = {{last - 30, last - 29, last - 14}, {0.2f, 0.3f, 0.5f}};
     frame.contacts.push_back(c);
-    // Vertex b approaches a along +z at 1 m/s: every control moves along z only.
+    // Point b approaches a along +z at 1 m/s: every control moves along z only.
     std::vector<float> state(3 * controls, 0.0f), velocity(3 * controls, 0.0f);
     std::vector<std::uint32_t> ids(binding->max_weights_per_vertex());
     std::vector<float> weights(binding->max_weights_per_vertex());
-    const auto along_z = [&](std::uint32_t vertex, const std::vector<float>& values) {
-        const std::size_t n = binding->vertex_weights(vertex, ids, weights);
+    const auto along_z = [&](const ContactPoint& point, const std::vector<float>& values) {
         double sum = 0.0;
-        for (std::size_t j = 0; j < n; ++j)
-            sum += double(weights[j]) * values[3 * ids[j] + 2];
+        for (int corner = 0; corner < 3; ++corner) {
+            const std::size_t n = binding->vertex_weights(point.vertices[corner], ids, weights);
+            for (std::size_t j = 0; j < n; ++j)
+                sum += double(point.weights[corner]) * double(weights[j]) * values[3 * ids[j] + 2];
+        }
         return sum;
     };
-    {
-        const std::size_t n = binding->vertex_weights(c.vertex_b, ids, weights);
+    const auto gap = [&](const std::vector<float>& values) {
+        return along_z(c.on_a, values) - along_z(c.on_b, values);
+    };
+    for (std::uint32_t vertex : c.on_b.vertices) {
+        const std::size_t n = binding->vertex_weights(vertex, ids, weights);
         for (std::size_t j = 0; j < n; ++j)
             if (inverse_mass[ids[j]] > 0.0f) velocity[3 * ids[j] + 2] = 1.0f;
     }
-    const double approach_before = along_z(c.vertex_a, velocity) - along_z(c.vertex_b, velocity);
-    ASSERT_LT(approach_before, -0.1);
+    ASSERT_LT(gap(velocity), -0.1);
+    const std::vector<float> approaching = velocity;
     Result<std::size_t> applied = response->project(frame, inverse_mass, 0.002f, state, velocity);
     ASSERT_TRUE(applied);
     EXPECT_EQ(*applied, 1u);
     // The deformation is linear in the controls: a − b moved by depth + margin along the normal.
-    EXPECT_NEAR(along_z(c.vertex_a, state) - along_z(c.vertex_b, state), 0.012, 1e-5);
-    EXPECT_NEAR(along_z(c.vertex_a, velocity) - along_z(c.vertex_b, velocity), 0.0, 1e-4);
+    EXPECT_NEAR(gap(state), 0.012, 1e-5);
+    EXPECT_NEAR(gap(velocity), 0.0, 1e-4);
     for (std::size_t k = 0; k < controls; ++k) {
         EXPECT_EQ(state[3 * k], 0.0f);
         EXPECT_EQ(state[3 * k + 1], 0.0f);
@@ -341,18 +378,22 @@ TEST(Collisions, AProjectionSeparatesTheContactByItsDepthAndStopsTheApproach) {
             EXPECT_EQ(state[3 * k + 2], 0.0f) << "clamped vertex " << k;
         }
     }
-    // A receding pair keeps its velocity; the positions still separate.
+    // A pair moving apart keeps its velocity; the positions still separate.
     std::vector<float> receding(3 * controls, 0.0f), again(3 * controls, 0.0f);
-    for (std::size_t k = 0; k < controls; ++k)
-        receding[3 * k + 2] = -velocity[3 * k + 2];
+    for (std::size_t i = 0; i < receding.size(); ++i)
+        receding[i] = -approaching[i];
+    ASSERT_GT(gap(receding), 0.1);
     const std::vector<float> receding_before = receding;
     ASSERT_TRUE(response->project(frame, inverse_mass, 0.0f, again, receding));
     EXPECT_EQ(receding, receding_before);
-    EXPECT_NEAR(along_z(c.vertex_a, again) - along_z(c.vertex_b, again), 0.01, 1e-5);
+    EXPECT_NEAR(gap(again), 0.01, 1e-5);
     // Bad input: sizes, a negative margin, a vertex out of range.
     std::vector<float> short_state(3);
     EXPECT_FALSE(response->project(frame, inverse_mass, 0.0f, short_state, velocity));
     EXPECT_FALSE(response->project(frame, inverse_mass, -1.0f, state, velocity));
+    frame.contacts[0].on_b.vertices[2] = 1u << 30;
+    EXPECT_FALSE(response->project(frame, inverse_mass, 0.0f, state, velocity));
+    frame.contacts[0].on_b = c.on_b;
     frame.contacts[0].vertex_a = 1u << 30;
     EXPECT_FALSE(response->project(frame, inverse_mass, 0.0f, state, velocity));
 }

@@ -51,6 +51,13 @@ struct CollisionOptions {
     std::size_t max_crossings = std::size_t{1} << 16;
 };
 
+/// A point on the mesh's surface as a combination of up to three vertices (the weights sum to
+/// 1; unused slots have weight 0): it moves with the deformation exactly as those vertices do.
+struct ContactPoint {
+    std::uint32_t vertices[3] = {0, 0, 0};
+    float weights[3] = {1.0f, 0.0f, 0.0f};
+};
+
 /// Two branches whose surfaces cross in one frame.
 struct BranchContact {
     std::uint32_t branch_a = 0;  ///< the smaller branch id
@@ -66,6 +73,10 @@ struct BranchContact {
     /// A mesh vertex of each branch at the deepest crossing: the inside end of the crossing
     /// edge, and the crossed triangle's vertex nearest the crossing point.
     std::uint32_t vertex_a = 0, vertex_b = 0;
+    /// The deepest crossing point on each surface: on a's and on b's (an edge's two ends and
+    /// the point's place along it, or a triangle's corners and its barycentric coordinates).
+    /// The projection moves these apart (CollisionResponse::project).
+    ContactPoint on_a, on_b;
 };
 
 /// One frame's result. Reuse one object across frames: its storage is kept.
@@ -136,10 +147,10 @@ struct CollisionSettings {
     /// carry its two vertices apart (CollisionResponse::project: the smallest change of the
     /// controls, weighted by inverse mass, that separates them along the contact normal by
     /// depth + separation_margin, and that stops their approach), the frame is deformed and
-    /// checked again, up to this many times. 0 = forces only. [0, 16]
-    int iterations = 8;
+    /// checked again, up to this many times. 0 = forces only. [0, 64]
+    int iterations = 16;
     /// Extra distance a projection separates a pair by, beyond its measured depth [m], ≥ 0.
-    float separation_margin = 0.005f;
+    float separation_margin = 0.01f;
 };
 
 /// One branch pair over a clip.
@@ -234,9 +245,10 @@ public:
     Status forces(const FrameCollisions& frame, double seconds, std::span<float> force);
 
     /// Contact projection (position-based, as in PBD): for each contact, the smallest change of
-    /// the controls under the inverse-mass metric that moves vertex_a away from vertex_b along
-    /// the normal by depth + margin, with g_k = W_ak − W_bk the difference of the two vertices'
-    /// binding weights (a control moving both alike does not separate them):
+    /// the controls under the inverse-mass metric that moves the crossing point on a (on_a) away
+    /// from the one on b (on_b) along the normal by depth + margin, with g_k = W_ak − W_bk the
+    /// difference of the two points' binding weights (each point's weights are its vertices'
+    /// combined; a control moving both alike does not separate them):
     /// Δc_k = m_k⁻¹ g_k (depth + margin) n / Σ_j m_j⁻¹ g_j², and the same for the velocities so
     /// that the pair no longer approaches along n (inelastic: a receding pair is left alone).
     /// controls, velocities: #K×3, updated in place; inverse_mass: #K (0 for clamped vertices).
@@ -259,9 +271,7 @@ private:
     std::vector<float> fresh_;  // #K×3, this frame's pushes
     std::vector<std::uint32_t> controls_;
     std::vector<float> weights_;
-    std::vector<std::uint32_t> controls_b_;  // project(): vertex_b's, and the merged difference
-    std::vector<float> weights_b_;
-    std::vector<std::uint32_t> merged_controls_;
+    std::vector<std::uint32_t> merged_controls_;  // project(): the points' weight difference
     std::vector<float> merged_weights_;
 };
 
