@@ -18,6 +18,13 @@
 #endif
 #include "detail/mvc_kernel_impl.hpp"
 
+#if defined(TREECAGE_HAVE_LIBMVEC)
+// glibc's vector math library (libmvec, glibc >= 2.35): atan2 of 4 doubles with AVX2, ≤ 4 ulp
+// (glibc's documented bound; 3 ulp measured); each lane's result depends only on that lane's
+// inputs.
+extern "C" __m256d _ZGVdN4vv_atan2(__m256d y, __m256d x);
+#endif
+
 namespace treecage::detail {
 namespace {
 
@@ -27,6 +34,18 @@ struct Avx2 {
     using M = std::int32_t __attribute__((vector_size(32)));
     static V fma(V a, V b, V c) { return _mm256_fmadd_ps(a, b, c); }
     static V sqrt(V v) { return _mm256_sqrt_ps(v); }
+    static constexpr int dwidth = 4;
+    using D = double __attribute__((vector_size(32)));
+    static D sqrt(D v) { return _mm256_sqrt_pd(v); }
+    static D atan2(D y, D x) {
+#if defined(TREECAGE_HAVE_LIBMVEC)
+        return _ZGVdN4vv_atan2(y, x);
+#else
+        for (int j = 0; j < dwidth; ++j)
+            y[j] = __builtin_atan2(y[j], x[j]);
+        return y;
+#endif
+    }
     static std::uint32_t lane_bits(M mask) {
         return static_cast<std::uint32_t>(_mm256_movemask_ps(reinterpret_cast<__m256>(mask)));
     }

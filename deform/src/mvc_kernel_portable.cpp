@@ -10,6 +10,14 @@
 
 #include "detail/mvc_kernel_impl.hpp"
 
+#if defined(__SSE2__) && defined(TREECAGE_HAVE_LIBMVEC)
+// glibc's vector math library (libmvec, glibc >= 2.35): atan2 of 2 doubles with SSE2, ≤ 4 ulp
+// (glibc's documented bound; 2 ulp measured); each lane's result depends only on that lane's
+// inputs.
+extern "C" __m128d _ZGVbN2vv_atan2(__m128d y, __m128d x);
+#define TREECAGE_MVC_VECTOR_ATAN2 1
+#endif
+
 namespace treecage::detail {
 namespace {
 
@@ -35,6 +43,26 @@ struct Portable {
         for (int l = 0; l < width; ++l)
             v[l] = std::sqrt(v[l]);
         return v;
+#endif
+    }
+    static constexpr int dwidth = 2;
+    using D = double __attribute__((vector_size(16)));
+    static D sqrt(D v) {
+#if defined(__SSE2__)
+        return _mm_sqrt_pd(v);
+#else
+        for (int j = 0; j < dwidth; ++j)
+            v[j] = std::sqrt(v[j]);
+        return v;
+#endif
+    }
+    static D atan2(D y, D x) {
+#if defined(TREECAGE_MVC_VECTOR_ATAN2)
+        return _ZGVbN2vv_atan2(y, x);
+#else
+        for (int j = 0; j < dwidth; ++j)
+            y[j] = std::atan2(y[j], x[j]);
+        return y;
 #endif
     }
 };

@@ -25,9 +25,7 @@ void build_mvc_kernel_tables(const MvcCage& cage, float triangle_accuracy_target
     for (std::size_t i = 0; i < p.size(); ++i)
         p[i] = cage.vertices[i] * scale;
     tables.vertices.assign(p.begin(), p.end());
-    tables.vertices_double = p;
-    tables.edges_double.resize(10 * cage.edge_count);
-    tables.normals_double.resize(3 * cage.triangle_count);
+    std::vector<double> edges_double(10 * static_cast<std::size_t>(cage.edge_count));
     tables.edges.resize(static_cast<std::size_t>(mvc_edge_stride) * cage.edge_count);
     for (std::uint32_t e = 0; e < cage.edge_count; ++e) {
         const double* pj = &p[3 * cage.edge_vertices[2 * e]];
@@ -47,7 +45,7 @@ void build_mvc_kernel_tables(const MvcCage& cage, float triangle_accuracy_target
         float* out = &tables.edges[mvc_edge_stride * e];
         for (int i = 0; i < 10; ++i) {
             out[i] = static_cast<float>(terms[i]);
-            tables.edges_double[10 * e + i] = terms[i];
+            edges_double[10 * e + i] = terms[i];
         }
         out[10] = static_cast<float>(
             std::sqrt(terms[0] * terms[0] + terms[1] * terms[1] + terms[2] * terms[2]));
@@ -56,15 +54,29 @@ void build_mvc_kernel_tables(const MvcCage& cage, float triangle_accuracy_target
     }
     tables.triangles.assign(static_cast<std::size_t>(mvc_triangle_stride) * cage.triangle_count,
                             0.0f);
+    tables.triangles_double.resize(static_cast<std::size_t>(mvc_triangle_double_stride) *
+                                   cage.triangle_count);
     for (std::uint32_t t = 0; t < cage.triangle_count; ++t) {
         const std::uint32_t* tv = &cage.triangle_vertices[3 * t];
         const double* p0 = &p[3 * tv[0]];
         const double* n = &cage.triangle_normals[3 * t];
         const double normal[3] = {n[0] * scale * scale, n[1] * scale * scale, n[2] * scale * scale};
         float* out = &tables.triangles[mvc_triangle_stride * t];
+        double* row = &tables.triangles_double[mvc_triangle_double_stride * t];
+        for (int i = 0; i < 3; ++i) {
+            // The stored edge in the triangle's direction: reversing j→k negates P and E
+            // (exactly), so C = P − x×E comes out negated and θ is unchanged.
+            const double sign = cage.triangle_edge_signs[3 * t + i];
+            const double* terms = &edges_double[10 * cage.triangle_edges[3 * t + i]];
+            for (int k = 0; k < 6; ++k)
+                row[10 * i + k] = sign * terms[k];
+            for (int k = 6; k < 10; ++k)
+                row[10 * i + k] = terms[k];
+        }
         for (int c = 0; c < 3; ++c) {
             out[c] = static_cast<float>(normal[c]);
-            tables.normals_double[3 * t + c] = normal[c];
+            row[30 + c] = normal[c];
+            row[33 + c] = p0[c];
         }
         out[3] = static_cast<float>(normal[0] * p0[0] + normal[1] * p0[1] + normal[2] * p0[2]);
         // |det| ≤ tolerance·|N| ⇔ within tolerance (in cage diagonals) of the triangle's plane.
@@ -84,10 +96,7 @@ void build_mvc_kernel_tables(const MvcCage& cage, float triangle_accuracy_target
     k.vertices = tables.vertices.data();
     k.edges = tables.edges.data();
     k.triangles = tables.triangles.data();
-    k.vertices_double = tables.vertices_double.data();
-    k.edges_double = tables.edges_double.data();
-    k.normals_double = tables.normals_double.data();
-    k.edge_vertices = cage.edge_vertices.data();
+    k.triangles_double = tables.triangles_double.data();
     k.triangle_accuracy_target = triangle_accuracy_target;
     k.point_accuracy_target = point_accuracy_target;
 }

@@ -712,6 +712,92 @@ TEST(MeanValueCoordinates, BitIdenticalForAnyThreadCount) {
     }
 }
 
+/// Points that see some cage triangle nearly edge-on: on the extension of a random triangle's
+/// plane, 0.3 to 1.5 cage sizes from its centroid, lifted off the plane by 1e-5 to 3e-2 of that
+/// distance (either side).
+std::vector<double> edge_on_points(const Cage& cage, std::size_t count, std::uint32_t seed) {
+    std::mt19937 rng(seed);
+    std::uniform_int_distribution<std::size_t> pick(0, cage.triangles.size() / 3 - 1);
+    std::uniform_real_distribution<double> u(-1.5, 1.5), lift(-5, -1.5);
+    const double size = cage.diagonal();
+    std::vector<double> points;
+    while (points.size() < 3 * count) {
+        const std::uint32_t* tv = &cage.triangles[3 * pick(rng)];
+        const double* p[3] = {&cage.vertices[3 * tv[0]], &cage.vertices[3 * tv[1]],
+                              &cage.vertices[3 * tv[2]]};
+        double e1[3], e2[3], centroid[3];
+        for (int c = 0; c < 3; ++c) {
+            e1[c] = p[1][c] - p[0][c];
+            e2[c] = p[2][c] - p[0][c];
+            centroid[c] = (p[0][c] + p[1][c] + p[2][c]) / 3;
+        }
+        double normal[3] = {e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
+                            e1[0] * e2[1] - e1[1] * e2[0]};
+        const double normal_length =
+            std::sqrt(normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2]);
+        for (double& value : normal)
+            value /= normal_length;
+        double r[3] = {u(rng) * size, u(rng) * size, u(rng) * size};
+        const double along = r[0] * normal[0] + r[1] * normal[1] + r[2] * normal[2];
+        for (int c = 0; c < 3; ++c)
+            r[c] -= along * normal[c];
+        const double distance = std::sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
+        if (distance < 0.3 * size || distance > 1.5 * size) continue;
+        const double height = (rng() % 2 ? 1.0 : -1.0) * distance * std::pow(10.0, lift(rng));
+        for (int c = 0; c < 3; ++c)
+            points.push_back(centroid[c] + r[c] + height * normal[c]);
+    }
+    return points;
+}
+
+/// The (point, triangle) pairs that float cannot resolve are computed in double, a batch of 4
+/// (AVX2) or 2 (SSE2) pairs at a time with a vector atan2. On points that see triangles nearly
+/// edge-on, where most pairs take that path, the weights agree with the double overload (the
+/// scalar exact path, std::atan2) to the float kernel's accuracy, reproduce the point, and do
+/// not depend on the thread count.
+TEST(MeanValueCoordinates, EdgeOnTrianglesInDouble) {
+    for (const NamedCage& c : test_cages()) {
+        SCOPED_TRACE(c.name);
+        const std::vector<double> generated = edge_on_points(c.cage, 1003, 14);
+        const std::vector<float> points(generated.begin(), generated.end());
+        const std::vector<double> reference =
+            weights_double(c.cage, std::vector<double>(points.begin(), points.end()));
+        const std::vector<float> vertices = c.cage.vertices_float();
+        const std::size_t n = c.cage.vertex_count(), count = points.size() / 3;
+        for (MvcInstructionSet isa : {MvcInstructionSet::best, MvcInstructionSet::portable}) {
+            std::vector<float> one(count * n), two(one.size()), three(one.size());
+            const MvcStats stats =
+                mean_value_coordinates_with_stats(points, vertices, c.cage.triangles, one, 1, isa);
+            SCOPED_TRACE(stats.instruction_set);
+            (void)mean_value_coordinates_with_stats(points, vertices, c.cage.triangles, two, 2,
+                                                    isa);
+            (void)mean_value_coordinates_with_stats(points, vertices, c.cage.triangles, three, 3,
+                                                    isa);
+            std::printf(
+                "%s %s: %.2f triangles in double per point, %.1f%% points recomputed\n", c.name,
+                stats.instruction_set,
+                static_cast<double>(stats.triangles_in_double) / static_cast<double>(count),
+                100.0 * static_cast<double>(stats.points_recomputed) / static_cast<double>(count));
+            // The path under test runs: at least one pair per point on average.
+            EXPECT_GE(stats.triangles_in_double, count);
+            ASSERT_TRUE(all_finite(one));
+            double worst = 0;
+            for (std::size_t p = 0; p < count; ++p) {
+                double largest = 0, error = 0;
+                for (std::size_t v = 0; v < n; ++v) {
+                    largest = std::max(largest, std::abs(reference[p * n + v]));
+                    error = std::max(error, std::abs(one[p * n + v] - reference[p * n + v]));
+                }
+                worst = std::max(worst, error / largest);
+            }
+            EXPECT_LT(worst, 4e-5);
+            EXPECT_LE(max_reproduction_error(c.cage, one, points), 1e-5 * c.cage.diagonal());
+            EXPECT_EQ(std::memcmp(one.data(), two.data(), one.size() * sizeof(float)), 0);
+            EXPECT_EQ(std::memcmp(one.data(), three.data(), one.size() * sizeof(float)), 0);
+        }
+    }
+}
+
 /// The portable (SSE2) and the best (AVX2+FMA) float kernels agree to their accuracy.
 TEST(MeanValueCoordinates, InstructionSetsAgree) {
     for (const NamedCage& c : test_cages()) {

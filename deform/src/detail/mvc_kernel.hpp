@@ -21,12 +21,12 @@ struct MvcKernelCage {
     /// #T×12 per triangle: N = (p₁−p₀)×(p₂−p₀) (3), N·p₀, tolerance·|N|, the three edge signs
     /// (±1), the three corner vertex indices and the three edge indices as float bit patterns.
     const float* triangles = nullptr;
-    /// The same cage in double (same units), for the triangles that float cannot resolve:
-    /// vertices #C×3, edges #E×10 (P, E, S, pⱼ·pₖ), triangle normals #T×3.
-    const double* vertices_double = nullptr;
-    const double* edges_double = nullptr;
-    const double* normals_double = nullptr;
-    const std::uint32_t* edge_vertices = nullptr;  ///< #E×2
+    /// The same cage in double (same units), for the (point, triangle) pairs that float cannot
+    /// resolve: #T×36 per triangle, for each of its three edges i (opposite corner i, walked in
+    /// the triangle's own direction j→k, i.e. the stored edge with its sign applied) P = pⱼ×pₖ
+    /// (3), E = pₖ−pⱼ (3), S = pⱼ+pₖ (3), pⱼ·pₖ; then N (3) and p₀ (3). One contiguous row per
+    /// triangle, so that a batch of pairs reads one row each.
+    const double* triangles_double = nullptr;
     /// A triangle whose float contribution to a point may be off by more than this (estimated
     /// from the rounding of each term, relative to the point's total weight) is computed in
     /// double for that point (such triangles are nearly edge-on from the point).
@@ -38,17 +38,18 @@ struct MvcKernelCage {
 
 inline constexpr int mvc_edge_stride = 12;
 inline constexpr int mvc_triangle_stride = 16;
+inline constexpr int mvc_triangle_double_stride = 36;
 
 struct MvcCage;
 
 /// The arrays an MvcKernelCage points into, and the cage itself.
 struct MvcKernelTables {
     std::vector<float> vertices, edges, triangles;
-    std::vector<double> vertices_double, edges_double, normals_double;
+    std::vector<double> triangles_double;
     MvcKernelCage cage;
 };
 
-/// Builds the kernel's tables from the double per-cage data (which must outlive them).
+/// Builds the kernel's tables from the double per-cage data.
 void build_mvc_kernel_tables(const MvcCage& cage, float triangle_accuracy_target,
                              float point_accuracy_target, MvcKernelTables& tables);
 
@@ -57,7 +58,8 @@ void build_mvc_kernel_tables(const MvcCage& cage, float triangle_accuracy_target
 /// `valid` lanes. scratch: kernel_scratch_floats(cage) floats, 64-byte aligned. Returns a bit per
 /// lane (of the first `valid`) whose weights must be recomputed by the exact path: on or within
 /// tolerance of a triangle's plane, or where float rounding could exceed the accuracy target.
-/// triangles_in_double is incremented by the number of (point, triangle) pairs computed in double.
+/// triangles_in_double is incremented by the number of (point, triangle) pairs computed in double
+/// (batched, several pairs per SIMD instruction in double).
 using MvcBlockKernel = std::uint32_t (*)(const MvcKernelCage& cage, const float* points,
                                          float* rows, std::uint32_t valid, float* scratch,
                                          std::uint64_t& triangles_in_double);

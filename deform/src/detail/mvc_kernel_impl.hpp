@@ -11,6 +11,9 @@
 // Rounding estimate: |δm| ≲ ε Σₑ rₑ with rₑ = θₑ(|P| + |x||E|)/|Cₑ| + θₑ (the error of Cₑ's
 // direction times θₑ, plus θₑ's own), so |δwᵢ| ≲ ε |Cᵢ| Σ r / |D|; summed over the face's
 // corners and over faces it bounds the error of the weights, and is compared with Σ w.
+// The (point, triangle) pairs whose estimate is too large for float are collected per block and
+// computed in double, Isa::dwidth pairs per instruction (one pair per lane: each lane's result
+// depends only on its own pair), with the same formula and Isa::atan2.
 
 #include <cstdint>
 #include <cstring>
@@ -31,6 +34,8 @@ struct MvcKernel {
     using V = typename Isa::V;
     using M = typename Isa::M;  // lane masks (all bits set = true)
     static constexpr int width = Isa::width;
+    using D = typename Isa::D;  // doubles, dwidth lanes
+    static constexpr int dwidth = Isa::dwidth;
 
     static V splat(float value) { return V{} + value; }
     static V load(const float* p) {
@@ -68,34 +73,84 @@ struct MvcKernel {
         theta_over_y = theta * safe_hi * inverse;
     }
 
-    /// One triangle's (unnormalised) weights for one point, in double: the same formula.
-    static void triangle_weights_double(const MvcKernelCage& cage, std::uint32_t t, const double* x,
-                                        double* weights) {
-        const float* d = &cage.triangles[mvc_triangle_stride * t];
-        std::uint32_t corner[3], edge[3];
-        std::memcpy(corner, d + 8, sizeof corner);
-        std::memcpy(edge, d + 11, sizeof edge);
-        const double xx = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
-        double c[3][3], m[3] = {0, 0, 0};
+    /// dwidth (point, triangle) pairs' unnormalised weights in double, one pair per lane: the
+    /// formula of mvc_exact.cpp's general case, with the operations (and so the rounding) of the
+    /// scalar per-pair code this replaced; only atan2 is the vector one (Isa::atan2). x, y, z: the
+    /// pairs' points; rows: their triangles' rows of cage.triangles_double. weights[i]: the weight
+    /// of the triangle's corner i.
+    static void triangle_weights_double(const double* const (&rows)[dwidth], D x, D y, D z,
+                                        D (&weights)[3]) {
+        auto column = [&](int k) {
+            D v;
+            for (int j = 0; j < dwidth; ++j)
+                v[j] = rows[j][k];
+            return v;
+        };
+        const D zero{}, half_unit = D{} + 0.5, one = D{} + 1.0;
+        const D xx = x * x + y * y + z * z;
+        // Three passes over the edges rather than one, so that the square roots, the atan2
+        // calls and the divisions of the three edges overlap (same operations, same results).
+        D cx[3], cy[3], cz[3], sine[3], cosine[3], theta[3], mx{}, my{}, mz{};
         for (int i = 0; i < 3; ++i) {
-            const double* e = &cage.edges_double[10 * edge[i]];
-            c[i][0] = e[0] - (x[1] * e[5] - x[2] * e[4]);
-            c[i][1] = e[1] - (x[2] * e[3] - x[0] * e[5]);
-            c[i][2] = e[2] - (x[0] * e[4] - x[1] * e[3]);
-            const double sine =
-                __builtin_sqrt(c[i][0] * c[i][0] + c[i][1] * c[i][1] + c[i][2] * c[i][2]);
-            const double cosine = (e[9] + xx) - (x[0] * e[6] + x[1] * e[7] + x[2] * e[8]);
-            const double half = sine > 0 ? 0.5 * __builtin_atan2(sine, cosine) / sine : 0.0;
-            for (int k = 0; k < 3; ++k)
-                m[k] += d[5 + i] * half * c[i][k];
+            const int o = 10 * i;
+            const D ex = column(o + 3), ey = column(o + 4), ez = column(o + 5);
+            cx[i] = column(o) - (y * ez - z * ey);
+            cy[i] = column(o + 1) - (z * ex - x * ez);
+            cz[i] = column(o + 2) - (x * ey - y * ex);
+            sine[i] = Isa::sqrt(cx[i] * cx[i] + cy[i] * cy[i] + cz[i] * cz[i]);
+            cosine[i] =
+                (column(o + 9) + xx) - (x * column(o + 6) + y * column(o + 7) + z * column(o + 8));
         }
-        const double* n = &cage.normals_double[3 * t];
-        const double* p0 = &cage.vertices_double[3 * corner[0]];
-        const double det = n[0] * (p0[0] - x[0]) + n[1] * (p0[1] - x[1]) + n[2] * (p0[2] - x[2]);
         for (int i = 0; i < 3; ++i)
-            weights[i] = det != 0.0
-                             ? d[5 + i] * (c[i][0] * m[0] + c[i][1] * m[1] + c[i][2] * m[2]) / det
-                             : 0.0;
+            theta[i] = Isa::atan2(sine[i], cosine[i]);
+        for (int i = 0; i < 3; ++i) {
+            // sine == 0: x on the edge's line, outside the edge; θ = 0 and the term vanishes.
+            // (On the edge, x is within tolerance of a plane and goes to the exact path.)
+            const auto positive = sine[i] > zero;
+            const D half = positive ? half_unit * theta[i] / (positive ? sine[i] : one) : zero;
+            mx += half * cx[i];
+            my += half * cy[i];
+            mz += half * cz[i];
+        }
+        const D det = column(30) * (column(33) - x) + column(31) * (column(34) - y) +
+                      column(32) * (column(35) - z);
+        const auto nonzero = det != zero;
+        const D safe_det = nonzero ? det : one;
+        for (int i = 0; i < 3; ++i)
+            weights[i] = nonzero ? (cx[i] * mx + cy[i] * my + cz[i] * mz) / safe_det : zero;
+    }
+
+    /// The pairs collected so far: their triangle and lane; computed and added, in order, when
+    /// dwidth of them are collected, and the rest at the end (padded with the last pair).
+    struct DoubleBatch {
+        std::uint32_t triangle[dwidth];
+        int lane[dwidth];
+        int count = 0;
+    };
+
+    /// Computes the batch's pairs (padding the unused lanes with its last pair) and adds their
+    /// weights to the accumulators of their lanes, in the order they were collected.
+    static void flush(const MvcKernelCage& cage, DoubleBatch& batch, V x, V y, V z,
+                      V* accumulated) {
+        const double* rows[dwidth];
+        D px, py, pz;
+        for (int j = 0; j < dwidth; ++j) {
+            const int k = j < batch.count ? j : batch.count - 1;
+            rows[j] = &cage.triangles_double[mvc_triangle_double_stride * batch.triangle[k]];
+            px[j] = x[batch.lane[k]];
+            py[j] = y[batch.lane[k]];
+            pz[j] = z[batch.lane[k]];
+        }
+        D w[3];
+        triangle_weights_double(rows, px, py, pz, w);
+        for (int j = 0; j < batch.count; ++j) {
+            const float* d = &cage.triangles[mvc_triangle_stride * batch.triangle[j]];
+            std::uint32_t corner[3];
+            std::memcpy(corner, d + 8, sizeof corner);
+            for (int i = 0; i < 3; ++i)
+                accumulated[corner[i]][batch.lane[j]] += static_cast<float>(w[i][j]);
+        }
+        batch.count = 0;
     }
 
     static std::uint32_t block(const MvcKernelCage& cage, const float* points, float* rows,
@@ -193,23 +248,18 @@ struct MvcKernel {
                 ++pending_count;
             }
         }
+        DoubleBatch batch;
         for (std::uint32_t k = 0; k < pending_count; ++k) {
             std::uint32_t slot[2];
             std::memcpy(slot, &face_data[5 * k], sizeof slot);
-            const std::uint32_t t = slot[0];
             for (std::uint32_t lanes = slot[1]; lanes != 0; lanes &= lanes - 1) {
-                const int l = __builtin_ctz(lanes);
-                const double point[3] = {x[l], y[l], z[l]};
-                double w[3];
-                triangle_weights_double(cage, t, point, w);
+                batch.triangle[batch.count] = slot[0];
+                batch.lane[batch.count] = __builtin_ctz(lanes);
                 ++triangles_in_double;
-                const float* d = &cage.triangles[mvc_triangle_stride * t];
-                std::uint32_t corner[3];
-                std::memcpy(corner, d + 8, sizeof corner);
-                for (int i = 0; i < 3; ++i)
-                    accumulated[corner[i]][l] += static_cast<float>(w[i]);
+                if (++batch.count == dwidth) flush(cage, batch, x, y, z, accumulated);
             }
         }
+        if (batch.count != 0) flush(cage, batch, x, y, z, accumulated);
 
         V total{};
         for (std::uint32_t v = 0; v < vertex_count; ++v)
