@@ -1075,6 +1075,11 @@ Result<GltfContents> read_gltf(const std::string& path) {
                                 if (!std::isfinite(w) || w < 0.0)
                                     return Error{text(label, " WEIGHTS_", set, ": vertex ", v,
                                                       " has a negative or non-finite weight")};
+                                // A joint index read from a float accessor can be anything.
+                                if (!(j >= 0.0) || !(j < 4294967296.0) || j != std::floor(j))
+                                    return Error{text(label, " JOINTS_", set, ": vertex ", v,
+                                                      " has joint index ", j,
+                                                      ", not a non-negative integer")};
                                 // Insert into the vertex's strongest four.
                                 auto& js = instance.joints[v];
                                 auto& ws = instance.weights[v];
