@@ -86,6 +86,22 @@ struct Frame8 {
     Mask8 valid;
 };
 
+/// f = (t, n × t, n) from the unit tangent t and unit normal n (by reference: 32-byte vectors by
+/// value would change the ABI between the AVX and the portable code).
+inline void set_frame(Frame8& f, const Lanes8& tx, const Lanes8& ty, const Lanes8& tz,
+                      const Lanes8& nx, const Lanes8& ny, const Lanes8& nz, const Mask8& valid) {
+    f.tx = tx;
+    f.ty = ty;
+    f.tz = tz;
+    f.bx = ny * tz - nz * ty;
+    f.by = nz * tx - nx * tz;
+    f.bz = nx * ty - ny * tx;
+    f.nx = nx;
+    f.ny = ny;
+    f.nz = nz;
+    f.valid = valid;
+}
+
 /// Frames of one block in memory (the binding's view of a Frame8).
 struct FrameBlock {
     float tx[frame_lanes], ty[frame_lanes], tz[frame_lanes];
@@ -190,16 +206,7 @@ inline void block_frames(std::uint32_t slots, Frame8& f, Own own, Gather gather,
     Lanes8 t_scale;
     inverse_sqrt(t_squared, t_scale);
     const Lanes8 sx = tx * t_scale, sy = ty * t_scale, sz = tz * t_scale;
-    f.tx = sx;
-    f.ty = sy;
-    f.tz = sz;
-    f.bx = my * sz - mz * sy;
-    f.by = mz * sx - mx * sz;
-    f.bz = mx * sy - my * sx;
-    f.nx = mx;
-    f.ny = my;
-    f.nz = mz;
-    f.valid = valid;
+    set_frame(f, sx, sy, sz, mx, my, mz, valid);
 }
 
 /// The four-neighbour stencil of a regular vertex (one closed fan of an even number of
@@ -228,16 +235,7 @@ inline void stencil_frames(Frame8& f, Chord chord, InverseSqrt inverse_sqrt) {
     inverse_sqrt(e_squared, e_scale);
     const Lanes8 mx = nx * n_scale, my = ny * n_scale, mz = nz * n_scale;
     const Lanes8 sx = ex * e_scale, sy = ey * e_scale, sz = ez * e_scale;
-    f.tx = sx;
-    f.ty = sy;
-    f.tz = sz;
-    f.bx = my * sz - mz * sy;
-    f.by = mz * sx - mx * sz;
-    f.bz = mx * sy - my * sx;
-    f.nx = mx;
-    f.ny = my;
-    f.nz = mz;
-    f.valid = valid;
+    set_frame(f, sx, sy, sz, mx, my, mz, valid);
 }
 
 /// The frames of the frame_lanes vertices of one block (defined in deform_job.cpp, with the
