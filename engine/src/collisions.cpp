@@ -83,6 +83,21 @@ struct Edge {
     std::uint32_t v0 = 0, v1 = 0, branch = 0;
 };
 
+// An edge at the frame's positions: its start, unit direction and length (0 when degenerate).
+struct EdgeSegment {
+    glm::vec3 p0{0.0f}, dir{0.0f};
+    float length = 0.0f;
+};
+
+EdgeSegment edge_segment(const float* positions, const Edge& edge) {
+    EdgeSegment s;
+    s.p0 = load3(positions + 3 * std::size_t{edge.v0});
+    const glm::vec3 d = load3(positions + 3 * std::size_t{edge.v1}) - s.p0;
+    s.length = glm::length(d);
+    if (s.length > 0.0f) s.dir = d / s.length;
+    return s;
+}
+
 // What the filter needs to tell a collision from a contact by design.
 struct SceneTags {
     std::vector<std::uint32_t> triangle_branch;  // per scene triangle
@@ -380,11 +395,8 @@ Status CollisionDetector::check(std::span<const float> positions, FrameCollision
 #pragma omp parallel for schedule(dynamic, 512) num_threads(d.threads) if (d.threads > 1)
     for (std::int64_t e = 0; e < edge_count; ++e) {
         const Edge& edge = d.edges[static_cast<std::size_t>(e)];
-        const glm::vec3 p0 = load3(p + 3 * std::size_t{edge.v0});
-        const glm::vec3 p1 = load3(p + 3 * std::size_t{edge.v1});
-        const float length = glm::length(p1 - p0);
+        const auto [p0, dir, length] = edge_segment(p, edge);
         if (!(length > 0.0f)) continue;
-        const glm::vec3 dir = (p1 - p0) / length;
         RayContext ray;
         rtcInitIntersectContext(&ray.base);
         ray.base.filter = collect_crossings;
@@ -534,12 +546,8 @@ Result<std::uint64_t> CollisionDetector::trace_bare(std::span<const float> posit
 #pragma omp parallel for schedule(dynamic, 512) num_threads(d.threads) if (d.threads > 1) \
     reduction(+ : hits)
     for (std::int64_t e = 0; e < edge_count; ++e) {
-        const Edge& edge = d.edges[static_cast<std::size_t>(e)];
-        const glm::vec3 p0 = load3(p + 3 * std::size_t{edge.v0});
-        const glm::vec3 p1 = load3(p + 3 * std::size_t{edge.v1});
-        const float length = glm::length(p1 - p0);
+        const auto [p0, dir, length] = edge_segment(p, d.edges[static_cast<std::size_t>(e)]);
         if (!(length > 0.0f)) continue;
-        const glm::vec3 dir = (p1 - p0) / length;
         RTCIntersectContext context;
         rtcInitIntersectContext(&context);
         RTCRayHit hit = edge_ray(p0, dir, length);

@@ -54,6 +54,19 @@ TreeModel trunk_with_two_limbs(glm::vec3 a_base, glm::vec3 a_tip, glm::vec3 b_ba
     return model;
 }
 
+// A contact between the two limbs of trunk_with_two_limbs(): 1 cm deep along +z, at a ring
+// vertex of limb 1 and one of limb 2.
+BranchContact limb_contact(const TreeModel& model) {
+    BranchContact c;
+    c.branch_a = 1;
+    c.branch_b = 2;
+    c.depth = 0.01f;
+    c.normal = {0, 0, 1};
+    c.vertex_a = 20;  // limb 1's ring vertices
+    c.vertex_b = static_cast<std::uint32_t>(model.mesh.vertex_count() - 30);
+    return c;
+}
+
 TEST(Collisions, CrossingTubesAreFoundAsTheirPair) {
     // Limb 1 runs along +x at y = 1; limb 2 falls from y = 1.5 to 0.5: they cross at (1, 1, 0).
     const TreeModel model = trunk_with_two_limbs({0, 1, 0}, {2, 1, 0}, {0, 1.5f, 0}, {2, 0.5f, 0});
@@ -330,14 +343,8 @@ TEST(Collisions, AProjectionSeparatesTheContactByItsDepthAndStopsTheApproach) {
     Result<CollisionResponse> response = CollisionResponse::create(*binding, stiffness, 0.0f);
     ASSERT_TRUE(response);
     FrameCollisions frame;
-    BranchContact c;
-    c.branch_a = 1;
-    c.branch_b = 2;
-    c.depth = 0.01f;
-    c.normal = {0, 0, 1};
-    c.vertex_a = 20;  // limb 1's ring vertices
+    BranchContact c = limb_contact(model);
     const auto last = static_cast<std::uint32_t>(model.mesh.vertex_count());
-    c.vertex_b = last - 30;
     // The crossing points: midway along an edge of limb 1, inside a triangle of limb 2.
     c.on_a = {{20, 21, 20}, {0.5f, 0.5f, 0.0f}};
     c.on_b = {{last - 30, last - 29, last - 14}, {0.2f, 0.3f, 0.5f}};
@@ -545,6 +552,16 @@ TEST(Collisions, BadInputIsAnErrorOrAnEmptyReport) {
     clip.collisions.lookahead_frames = 2.0f;
     clip.collisions.strength = std::numeric_limits<float>::infinity();
     EXPECT_FALSE(bake_wind_clip(model, clip));
+    clip.collisions.strength = 4.0f;
+    clip.collisions.iterations = 65;
+    baked = bake_wind_clip(model, clip);
+    ASSERT_FALSE(baked);
+    EXPECT_NE(baked.error().message.find("iterations"), std::string::npos);
+    clip.collisions.iterations = 16;
+    clip.collisions.separation_margin = std::numeric_limits<float>::quiet_NaN();
+    baked = bake_wind_clip(model, clip);
+    ASSERT_FALSE(baked);
+    EXPECT_NE(baked.error().message.find("separation_margin"), std::string::npos);
 
     // More crossings than kept: counted, flagged, never past the buffer.
     CollisionOptions tiny;
@@ -569,13 +586,7 @@ TEST(Collisions, ContactsBecomeForcesOnTheControlsThatMoveTheVertices) {
     Result<CollisionResponse> response = CollisionResponse::create(*binding, stiffness, 2.0f, 0.5f);
     ASSERT_TRUE(response);
     FrameCollisions frame;
-    BranchContact c;
-    c.branch_a = 1;
-    c.branch_b = 2;
-    c.depth = 0.01f;
-    c.normal = {0, 0, 1};
-    c.vertex_a = 20;  // limb 1's ring vertices
-    c.vertex_b = static_cast<std::uint32_t>(model.mesh.vertex_count() - 30);
+    const BranchContact c = limb_contact(model);
     frame.contacts.push_back(c);
     std::vector<float> force(3 * controls);
     ASSERT_TRUE(response->forces(frame, 0.1, force));
