@@ -219,17 +219,29 @@ TEST(AnimatedTree, DraggingAGrowingCageMovesItAsShown) {
     ASSERT_TRUE(tree.ok()) << tree.error().message;
     ASSERT_TRUE(tree->advance_to(2.0).ok());  // half grown: the maps scale the cages down
     const std::vector<std::uint32_t> top = cage_ring_vertices(tree->timeline().rig(), 0, 1);
-    const glm::vec3 before = cage_vertex(*tree, 0, top[0]);
+    const auto centroid = [&] {
+        glm::vec3 sum(0.0f);
+        for (std::uint32_t v : top)
+            sum += cage_vertex(*tree, 0, v);
+        return sum / static_cast<float>(top.size());
+    };
+    const glm::vec3 before = centroid();
     const glm::vec3 delta(0.1f, 0.0f, 0.05f);
     ASSERT_TRUE(tree->drag(0, top, delta).ok());
-    const glm::vec3 moved = cage_vertex(*tree, 0, top[0]) - before;
-    // The shown vertex follows the drag (the map itself depends a little on the cage).
-    EXPECT_NEAR(glm::length(moved - delta), 0.0f, 0.1f * glm::length(delta))
+    // The shown vertices follow the drag although the growth map moves with the cage (with
+    // A⁻¹·delta alone they were off by 9 %).
+    const glm::vec3 moved = centroid() - before;
+    EXPECT_LE(glm::length(moved - delta), 2e-4f * glm::length(delta))
         << moved.x << " " << moved.y << " " << moved.z;
-    EXPECT_GT(glm::dot(moved, delta), 0.9f * glm::dot(delta, delta));
     // The edit is in the full-grown frame: larger than the drag while the tree is small.
     ASSERT_EQ(tree->edits().size(), 1u);
     EXPECT_GT(glm::length(tree->edits()[0].value), glm::length(delta));
+    // A second drag of the same vertices merges into that edit and moves them on as shown.
+    const glm::vec3 second(-0.02f, 0.03f, 0.0f);
+    ASSERT_TRUE(tree->drag(0, top, second).ok());
+    EXPECT_EQ(tree->edits().size(), 1u);
+    EXPECT_LE(glm::length(centroid() - before - delta - second),
+              2e-4f * glm::length(delta + second));
 }
 
 TEST(CageWireframe, DrawsTheBoxEdgesWithoutQuadDiagonals) {

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <string>
 #include <utility>
 
@@ -187,38 +188,90 @@ Status AnimatedTree::set_edits(std::vector<CageEdit> edits) {
     return ok_status();
 }
 
-Status AnimatedTree::drag(std::uint32_t cage, std::span<const std::uint32_t> vertices,
-                          glm::vec3 delta) {
-    if (!gpu_deformable() && timeline_->growth() != nullptr &&
-        cage < timeline_->growth()->cage_count()) {
-        // Growth: the shown cage is the full-grown one through the map x' = A·x + b, so the
-        // full-grown vertex moves by A⁻¹·delta.
-        const float* a = growth_transforms_.data() + cage * growth_transform_floats;
-        const glm::vec3 r0(a[0], a[1], a[2]), r1(a[4], a[5], a[6]), r2(a[8], a[9], a[10]);
-        const glm::vec3 c0 = glm::cross(r1, r2), c1 = glm::cross(r2, r0), c2 = glm::cross(r0, r1);
-        const float det = glm::dot(r0, c0);
-        const float scale = glm::length(r0) * glm::length(r1) * glm::length(r2);
-        if (!(std::abs(det) > 1e-6f * scale) || !std::isfinite(det))
-            return Error{"cage " + std::to_string(cage) +
-                         ": its branch has not grown yet; drag it later in the growth"};
-        delta = (delta.x * c0 + delta.y * c1 + delta.z * c2) / det;
-    }
-    std::vector<CageEdit> edits = edits_;
+namespace {
+
+/// `edits` with `value` added to the drag of `vertices` of `cage`: merged into the last edit when
+/// that one offsets the same vertices, else appended as a new offset edit.
+std::vector<CageEdit> with_drag(std::vector<CageEdit> edits, std::uint32_t cage,
+                                std::span<const std::uint32_t> vertices, glm::vec3 value) {
     const bool same = !edits.empty() && edits.back().cage == cage &&
                       edits.back().kind == CageEdit::Kind::offset &&
                       std::equal(edits.back().vertices.begin(), edits.back().vertices.end(),
                                  vertices.begin(), vertices.end());
     if (same) {
-        edits.back().value += delta;
+        edits.back().value += value;
     } else {
         CageEdit edit;
         edit.cage = cage;
         edit.vertices.assign(vertices.begin(), vertices.end());
         edit.kind = CageEdit::Kind::offset;
-        edit.value = delta;
+        edit.value = value;
         edits.push_back(std::move(edit));
     }
-    return set_edits(std::move(edits));
+    return edits;
+}
+
+}  // namespace
+
+glm::vec3 AnimatedTree::shown_centroid(std::uint32_t cage,
+                                       std::span<const std::uint32_t> vertices) const {
+    const CageRig& rig = timeline_->rig();
+    glm::dvec3 sum(0.0);
+    for (std::uint32_t v : vertices) {
+        const float* p = cage_positions_.data() + 3 * rig.vertex_index(cage, v);
+        sum += glm::dvec3(p[0], p[1], p[2]);
+    }
+    return glm::vec3(sum / static_cast<double>(vertices.size()));
+}
+
+Result<glm::vec3> AnimatedTree::unmap_growth(std::uint32_t cage, glm::vec3 delta) const {
+    // The shown cage is the full-grown one through x' = A·x + b: A⁻¹·delta, by cofactors.
+    const float* a = growth_transforms_.data() + cage * growth_transform_floats;
+    const glm::vec3 r0(a[0], a[1], a[2]), r1(a[4], a[5], a[6]), r2(a[8], a[9], a[10]);
+    const glm::vec3 c0 = glm::cross(r1, r2), c1 = glm::cross(r2, r0), c2 = glm::cross(r0, r1);
+    const float det = glm::dot(r0, c0);
+    const float scale = glm::length(r0) * glm::length(r1) * glm::length(r2);
+    if (!(std::abs(det) > 1e-6f * scale) || !std::isfinite(det))
+        return Error{"cage " + std::to_string(cage) +
+                     ": its branch has not grown yet; drag it later in the growth"};
+    return (delta.x * c0 + delta.y * c1 + delta.z * c2) / det;
+}
+
+Status AnimatedTree::drag(std::uint32_t cage, std::span<const std::uint32_t> vertices,
+                          glm::vec3 delta) {
+    const bool growing = !gpu_deformable() && timeline_->growth() != nullptr &&
+                         cage < timeline_->growth()->cage_count();
+    if (!growing || vertices.empty()) return set_edits(with_drag(edits_, cage, vertices, delta));
+
+    // Growth: the map x' = A·x + b itself depends on the cage (its base and axis move with it),
+    // so A⁻¹·delta alone leaves the shown vertices off by the change of the map. Each step adds
+    // A⁻¹ of what is left, at the map of the cage as last moved, until the shown centroid has
+    // moved by delta to within 1e-4 of |delta| (the map changes slowly: two or three steps).
+    // The best step is kept; an error leaves the edits as they were.
+    const std::vector<CageEdit> before = edits_;
+    const glm::vec3 target = shown_centroid(cage, vertices) + delta;
+    glm::vec3 full(0.0f), best_full(0.0f), left = delta;
+    float best_left = std::numeric_limits<float>::infinity();
+    for (int step = 0; step < 8; ++step) {
+        Result<glm::vec3> change = unmap_growth(cage, left);
+        if (!change) {
+            if (step == 0) return change.error();
+            break;  // the cage collapsed under a step: keep the best one
+        }
+        full += *change;
+        if (Status s = set_edits(with_drag(before, cage, vertices, full)); !s) {
+            (void)set_edits(before);
+            return s;
+        }
+        left = target - shown_centroid(cage, vertices);
+        const float length = glm::length(left);
+        if (length < best_left) {
+            best_left = length;
+            best_full = full;
+        }
+        if (!(length > 1e-4f * glm::length(delta))) return ok_status();
+    }
+    return set_edits(with_drag(before, cage, vertices, best_full));
 }
 
 Status AnimatedTree::recompute_edit_controls() {

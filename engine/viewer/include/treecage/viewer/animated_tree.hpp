@@ -56,9 +56,11 @@ public:
     const std::vector<CageEdit>& edits() const { return edits_; }
     /// Moves the vertices of one cage by `delta` [m, world frame, as the cage is shown by
     /// cage_positions()]: merged into the last edit if that one moved the same vertices, else a
-    /// new edit. Growth clips: the delta is taken back through the cage's growth map (its
-    /// linear part), so the shown vertex moves by `delta`. Errors as set_edits, and a growth
-    /// cage whose branch has not grown yet (its map is singular).
+    /// new edit. Growth clips: the edit is in the full-grown frame, found by taking what is left
+    /// of the move back through the cage's growth map (its linear part) a few times, so the
+    /// shown centroid of the vertices moves by `delta` to within 1e-4 of |delta| although the
+    /// map moves with the cage. Errors as set_edits (the edits are then unchanged), and a
+    /// growth cage whose branch has not grown yet (its map is singular).
     Status drag(std::uint32_t cage, std::span<const std::uint32_t> vertices, glm::vec3 delta);
 
     /// True for a wind clip: the frame is `controls()` for GPU deformation. False for a growth
@@ -84,6 +86,10 @@ public:
     float height() const { return height_; }
 
 private:
+    // The mean of the shown positions (cage_positions()) of `vertices` of `cage`.
+    glm::vec3 shown_centroid(std::uint32_t cage, std::span<const std::uint32_t> vertices) const;
+    // A⁻¹·delta for the cage's growth map at this frame; an error while it is singular.
+    Result<glm::vec3> unmap_growth(std::uint32_t cage, glm::vec3 delta) const;
     AnimatedTree() = default;
     Status rebuild();
     Status recompute_edit_controls();
