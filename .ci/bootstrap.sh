@@ -28,6 +28,8 @@ packages=(
     libepoxy-dev libimgui-dev xvfb xauth xdotool libgl1-mesa-dri ffmpeg
     # The reliability gates (.ci/sanitize.sh, .ci/fuzz.sh): clang's libFuzzer and sanitizers.
     clang libclang-rt-14-dev libomp-dev
+    # A compiler cache for repeated builds on one machine (.ci/compiler_cache.sh).
+    ccache
 )
 # glTF checks run the Khronos validator and three.js under Node.js (tests/gltf_check/).
 if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then
@@ -54,7 +56,9 @@ export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
 werror=OFF
 if [ "${CI:-}" = "true" ]; then werror=ON; fi
 echo "== configuring $build (Release, warnings as errors: $werror)"
-cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=Release -DTREECAGE_WARNINGS_AS_ERRORS=$werror >/dev/null
+source "$root/.ci/compiler_cache.sh"
+cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=Release -DTREECAGE_WARNINGS_AS_ERRORS=$werror \
+    "${launcher[@]}" >/dev/null
 echo "== building with $jobs jobs"
 cmake --build "$build" -j"$jobs"
 

@@ -21,8 +21,9 @@ export ASAN_OPTIONS=halt_on_error=1:abort_on_error=1:detect_leaks=1
 export UBSAN_OPTIONS=halt_on_error=1:abort_on_error=1:print_stacktrace=1
 
 echo "== configuring $build (clang, libFuzzer, address,undefined)"
-CC=clang CXX=clang++ cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-    "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g" -DTREECAGE_FUZZ=ON \
+source "$root/.ci/compiler_cache.sh"
+CC=clang CXX=clang++ cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo "${launcher[@]}" \
+    "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1" -DTREECAGE_FUZZ=ON \
     -DTREECAGE_SANITIZE=address,undefined -DTREECAGE_WARNINGS_AS_ERRORS=OFF \
     -DTREECAGE_BUILD_BENCHMARKS=OFF >/dev/null
 echo "== building the harnesses with $jobs jobs"

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The test suite built with AddressSanitizer + UndefinedBehaviorSanitizer (gcc), run by ctest.
 # Any finding aborts its test (-fno-sanitize-recover=all, halt_on_error=1), so zero findings is
-# a green run. -O1 -g: the sanitizers' usual level, quick to build and fast enough to run.
+# a green run. -O1 -g1: the sanitizers' usual level, quick to build and fast enough to run; line
+# tables only (-g1), which is all a sanitizer report needs (function, file and line per frame)
+# and halves the objects (test_collisions.o 18.2 → 8.5 MB), so the build and its links are faster.
 # Excluded: consumer_find_package (it links the installed, instrumented static libraries into an
 # outside project built without sanitizers; packaging is tested by the Release run), the
 # benchmarks, the Node.js glTF checks (they run our exporter's output through the validator and
@@ -23,8 +25,9 @@ export LSAN_OPTIONS=suppressions=$root/.ci/lsan.supp:print_suppressions=0
 # does not run instrumented programs.
 
 echo "== configuring $build (RelWithDebInfo -O1, address,undefined)"
-cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-    "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g" \
+source "$root/.ci/compiler_cache.sh"
+cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo "${launcher[@]}" \
+    "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1" \
     -DTREECAGE_SANITIZE=address,undefined -DTREECAGE_WARNINGS_AS_ERRORS=ON \
     -DTREECAGE_BUILD_BENCHMARKS=OFF -DCMAKE_GTEST_DISCOVER_TESTS_DISCOVERY_MODE=PRE_TEST >/dev/null
 echo "== building with $jobs jobs"

@@ -1,0 +1,11 @@
+# Sourced by bootstrap.sh, sanitize.sh and fuzz.sh: sets `launcher`, the CMake options that put
+# ccache in front of the compilers when it is installed (bootstrap.sh installs it). The cache
+# lives outside the clone (~/.cache/ccache, up to CCACHE_MAXSIZE, default here 12 GB), so a
+# later run on the same machine compiles only what changed; it is keyed by the preprocessed
+# source, the compiler and every flag, so a hit is the object the compiler would have written.
+# A machine without a cache simply compiles everything. TREECAGE_CCACHE=0 turns it off.
+launcher=()
+if [ "${TREECAGE_CCACHE:-1}" != 0 ] && command -v ccache >/dev/null 2>&1; then
+    export CCACHE_MAXSIZE=${CCACHE_MAXSIZE:-12G}
+    launcher=(-DCMAKE_C_COMPILER_LAUNCHER=ccache -DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
+fi
