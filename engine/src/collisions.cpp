@@ -8,9 +8,12 @@
 #include <cmath>
 #include <limits>
 #include <mutex>
+#include <span>
 #include <sstream>
 
 #include <glm/geometric.hpp>
+#include <glm/vec3.hpp>
+#include <glm/vector_relational.hpp>
 #include <nlohmann/json.hpp>
 
 #include "treecage/engine/atomic_file.hpp"
@@ -34,7 +37,9 @@ constexpr float edge_margin = 1e-4f;
 
 // The ray along a mesh edge from p0 (unit direction, the edge's length), its ends trimmed by the
 // margin so the edge's own triangles do not count, and no hit yet.
-RTCRayHit edge_ray(glm::vec3 p0, glm::vec3 dir, float length) {
+// Only the fraction `span` of the edge is traced (within the margins): what the broad phase
+// kept.
+RTCRayHit edge_ray(glm::vec3 p0, glm::vec3 dir, float length, glm::vec2 span) {
     RTCRayHit hit;
     hit.ray.org_x = p0.x;
     hit.ray.org_y = p0.y;
@@ -42,8 +47,8 @@ RTCRayHit edge_ray(glm::vec3 p0, glm::vec3 dir, float length) {
     hit.ray.dir_x = dir.x;
     hit.ray.dir_y = dir.y;
     hit.ray.dir_z = dir.z;
-    hit.ray.tnear = edge_margin * length;
-    hit.ray.tfar = (1.0f - edge_margin) * length;
+    hit.ray.tnear = std::max(edge_margin, span.x) * length;
+    hit.ray.tfar = std::min(1.0f - edge_margin, span.y) * length;
     hit.ray.time = 0.0f;
     hit.ray.mask = ~0u;
     hit.ray.id = 0;
@@ -149,6 +154,187 @@ void device_error_callback(void* user, RTCError code, const char* message) {
                         (message ? message : "no message") + ")";
 }
 
+// --- Broad phase geometry --------------------------------------------------------------------
+
+// A branch's triangles are cut into stretches along its axis; each frame a stretch is bounded by
+// a capsule (docs/collisions.md). A capsule is convex, so it holds the stretch's triangles
+// whatever the deformation, as long as it holds their vertices.
+struct Stretch {
+    std::uint32_t branch = 0;
+    std::uint32_t first_vertex = 0, vertex_count = 0;  // every vertex of its triangles
+    // Axis anchors, one vertex per rest position: the lower half along the axis, then the upper.
+    std::uint32_t first_anchor = 0, lower_count = 0, anchor_count = 0;
+    std::uint32_t first_edge = 0, edge_count = 0;  // the edges it owns (traces)
+    bool homogeneous = true;                       // all its edges are of its branch
+    bool inside_own_junction = false;              // inside_junction(*this, branch)
+    // The parts of its edges outside its own branch's junction zone (at rest), bounded by
+    // Capsule::outer_radius: outer_count points into outer_points.
+    std::uint32_t first_outer = 0, outer_count = 0;
+    bool outer_whole = true;  // no edge enters the zone: the parts are the whole edges
+};
+
+// A point on an edge that moves with it: v0 + fraction · (v1 − v0).
+struct EdgePoint {
+    std::uint32_t v0 = 0, v1 = 0;
+    float fraction = 0.0f;
+};
+
+// A ray a check traced: its edge and the fraction of it.
+struct TracedRay {
+    std::uint32_t edge = 0;
+    glm::vec2 span{0.0f, 1.0f};
+};
+
+// A stretch as the grid holds it: what a query tests first, read in order.
+struct GridEntry {
+    glm::vec3 box_lo{0.0f}, box_hi{0.0f};
+    std::uint32_t stretch = 0, branch = 0;
+};
+
+// A stretch's bound in one frame.
+struct Capsule {
+    glm::vec3 a0{0.0f}, a1{0.0f};  // axis
+    float radius = 0.0f;
+    // A capsule round the part of the axis (outer_a0–outer_a1) that holds the parts of the
+    // stretch's edges outside its own branch's junction zone (the whole capsule when no edge
+    // enters the zone): what a child's stretch can meet its parent with.
+    float outer_radius = 0.0f;
+    glm::vec3 outer_a0{0.0f}, outer_a1{0.0f};
+    glm::vec3 box_lo{0.0f}, box_hi{0.0f};                         // its bounding box
+    std::int32_t cell_lo[3] = {0, 0, 0}, cell_hi[3] = {0, 0, 0};  // grid cells of its box
+};
+
+// The interval of τ where A τ² + 2 B τ + C ≤ 0, or false. Degenerate cases (A = 0) give a
+// half-line or the whole line.
+bool quadratic_interval(double a, double b, double c, double& lo, double& hi) {
+    constexpr double inf = std::numeric_limits<double>::infinity();
+    if (a <= 0.0) {
+        if (b == 0.0) {
+            if (c > 0.0) return false;
+            lo = -inf, hi = inf;
+        } else if (b > 0.0) {
+            lo = -inf, hi = -c / (2.0 * b);
+        } else {
+            lo = -c / (2.0 * b), hi = inf;
+        }
+        return true;
+    }
+    const double disc = b * b - a * c;
+    if (disc < 0.0) return false;
+    // The stable form: no cancellation between −b and the root.
+    const double q = -(b + std::copysign(std::sqrt(disc), b));
+    double r0 = q / a, r1 = q != 0.0 ? c / q : r0;
+    if (r0 > r1) std::swap(r0, r1);
+    lo = r0, hi = r1;
+    return true;
+}
+
+struct Interval {
+    double lo = std::numeric_limits<double>::infinity();
+    double hi = -std::numeric_limits<double>::infinity();
+    bool empty() const { return !(lo <= hi); }
+    void hull(double l, double h) { lo = std::min(lo, l), hi = std::max(hi, h); }
+};
+
+glm::dvec3 dvec(glm::vec3 v) {
+    return {v.x, v.y, v.z};
+}
+
+// The part of the segment p0 + τ·d, τ ∈ [0, 1], that lies within `radius` of the segment a0–a1
+// (inside that capsule). The capsule is convex, so the part is one interval: the hull of the
+// parts inside its two end spheres and inside its cylinder. In double.
+Interval capsule_interval(glm::vec3 p0f, glm::vec3 df, const Capsule& capsule) {
+    const glm::dvec3 p0 = dvec(p0f), d = dvec(df), a0 = dvec(capsule.a0);
+    const glm::dvec3 axis = dvec(capsule.a1) - a0;
+    const double r2 = double(capsule.radius) * double(capsule.radius);
+    Interval part;
+    double lo, hi;
+    const double dd = glm::dot(d, d);
+    for (const glm::dvec3 centre : {a0, a0 + axis}) {
+        const glm::dvec3 g = p0 - centre;
+        if (quadratic_interval(dd, glm::dot(g, d), glm::dot(g, g) - r2, lo, hi)) part.hull(lo, hi);
+    }
+    const double length2 = glm::dot(axis, axis);
+    if (length2 > 0.0) {
+        const double length = std::sqrt(length2);
+        const glm::dvec3 u = axis / length;
+        const glm::dvec3 g = p0 - a0;
+        const double s0 = glm::dot(g, u), sd = glm::dot(d, u);
+        const glm::dvec3 w0 = g - s0 * u, wd = d - sd * u;
+        if (quadratic_interval(glm::dot(wd, wd), glm::dot(w0, wd), glm::dot(w0, w0) - r2, lo, hi)) {
+            // Within the slab 0 ≤ s0 + τ·sd ≤ length.
+            if (sd != 0.0) {
+                double t0 = -s0 / sd, t1 = (length - s0) / sd;
+                if (t0 > t1) std::swap(t0, t1);
+                lo = std::max(lo, t0), hi = std::min(hi, t1);
+            } else if (s0 < 0.0 || s0 > length) {
+                lo = 1.0, hi = 0.0;
+            }
+            if (lo <= hi) part.hull(lo, hi);
+        }
+    }
+    part.lo = std::max(part.lo, 0.0);
+    part.hi = std::min(part.hi, 1.0);
+    return part;
+}
+
+// Squared distance between the segments p0–p1 and q0–q1 (Ericson, Real-Time Collision
+// Detection, 5.1.9), in double.
+double segment_distance2(glm::vec3 p0f, glm::vec3 p1f, glm::vec3 q0f, glm::vec3 q1f) {
+    const glm::dvec3 p0 = dvec(p0f), q0 = dvec(q0f);
+    const glm::dvec3 d1 = dvec(p1f) - p0, d2 = dvec(q1f) - q0, r = p0 - q0;
+    const double a = glm::dot(d1, d1), e = glm::dot(d2, d2), f = glm::dot(d2, r);
+    double s = 0.0, t = 0.0;
+    if (a <= 0.0 && e <= 0.0) return glm::dot(r, r);
+    if (a <= 0.0) {
+        t = std::clamp(f / e, 0.0, 1.0);
+    } else {
+        const double c = glm::dot(d1, r);
+        if (e <= 0.0) {
+            s = std::clamp(-c / a, 0.0, 1.0);
+        } else {
+            const double b = glm::dot(d1, d2), den = a * e - b * b;
+            s = den > 0.0 ? std::clamp((b * f - c * e) / den, 0.0, 1.0) : 0.0;
+            t = (b * s + f) / e;
+            if (t < 0.0) {
+                t = 0.0, s = std::clamp(-c / a, 0.0, 1.0);
+            } else if (t > 1.0) {
+                t = 1.0, s = std::clamp((b - c) / a, 0.0, 1.0);
+            }
+        }
+    }
+    const glm::dvec3 gap = (p0 + s * d1) - (q0 + t * d2);
+    return glm::dot(gap, gap);
+}
+
+// Arc length along a skeleton polyline of the point nearest x (the first and last segments go
+// on past the ends: negative before the base, beyond the length past the tip).
+double arc_position(std::span<const SkeletonPoint> skeleton, glm::vec3 xf) {
+    if (skeleton.size() < 2) return 0.0;
+    const glm::dvec3 x = dvec(xf);
+    double best2 = std::numeric_limits<double>::infinity(), best = 0.0, along = 0.0;
+    const std::size_t last = skeleton.size() - 1;
+    for (std::size_t k = 0; k < last; ++k) {
+        const glm::dvec3 a = dvec(skeleton[k].position), ab = dvec(skeleton[k + 1].position) - a;
+        const double l2 = glm::dot(ab, ab), l = std::sqrt(l2);
+        double u = l2 > 0.0 ? glm::dot(x - a, ab) / l2 : 0.0;
+        if (k > 0) u = std::max(u, 0.0);
+        if (k + 1 < last) u = std::min(u, 1.0);
+        const glm::dvec3 gap = x - (a + u * ab);
+        if (glm::dot(gap, gap) < best2) best2 = glm::dot(gap, gap), best = along + u * l;
+        along += l;
+    }
+    return best;
+}
+
+// A grid coordinate: the cell of x in a grid from `origin` with cells of 1/inverse, clamped to
+// [0, last] (so that any finite position gives a valid cell; the boxes all lie in the grid).
+std::int32_t cell_of(float x, float origin, float inverse, std::int32_t last) {
+    const double c = std::floor((double(x) - double(origin)) * double(inverse));
+    if (!(c > 0.0)) return 0;
+    return c >= double(last) ? last : static_cast<std::int32_t>(c);
+}
+
 }  // namespace
 
 struct CollisionDetector::Impl {
@@ -170,6 +356,29 @@ struct CollisionDetector::Impl {
     std::vector<Crossing> crossings;  // max_crossings, filled per frame
     std::atomic<std::uint64_t> crossing_count{0};
 
+    // Broad phase (empty without it).
+    std::vector<Stretch> stretches;
+    std::vector<std::uint32_t> stretch_vertices, stretch_anchors, stretch_edges;
+    std::vector<EdgePoint> outer_points;
+    std::vector<Capsule> capsules;         // per stretch, this frame's
+    std::vector<Edge> slot_edges;          // the edges in stretch order (stretch_edges' order)
+    std::vector<glm::vec2> slot_junction;  // per slot: junction_span() in its own branch's zone
+    // Per slot, the zones of its branch's children that its rest edge enters (zone_first has
+    // #slots + 1 offsets into zones): the child and the edge's junction_span() in its zone.
+    std::vector<std::uint32_t> zone_first;
+    std::vector<std::pair<std::uint32_t, glm::vec2>> zones;
+    std::vector<glm::vec2> spans;        // per slot: the fraction of it this frame traces
+    float cell_size = 1.0f;              // the grid's, at rest (doubled in a frame that needs it)
+    std::vector<std::uint32_t> buckets;  // cell capacity + 1 offsets into grid
+    std::vector<GridEntry> grid;         // by cell
+    std::vector<std::uint32_t> order;    // the stretches in the order of their first cell
+    std::int32_t grid_last[3] = {0, 0, 0};  // this frame's last cell on each axis
+    std::uint32_t grid_nx = 1, grid_ny = 1;
+    std::vector<std::uint32_t> fill;    // per cell, while filling
+    std::vector<std::uint32_t> stamps;  // per thread × stretch: the last query that met it
+    std::uint32_t query_serial = 0;     // grows by the stretch count every frame
+    float frame_scale = 0.0f;           // largest |coordinate| of the frame [m]
+
     ~Impl() {
         if (geometry) rtcReleaseGeometry(geometry);
         if (scene) rtcReleaseScene(scene);
@@ -177,6 +386,18 @@ struct CollisionDetector::Impl {
     }
 
     Status take_device_error(const char* what) { return errors.take(what); }
+
+    void build_stretches(const TreeModel& model, std::span<const std::uint64_t> edge_keys);
+    void bound_stretch(std::size_t i, const float* p, float pad);
+    void build_grid();
+    glm::vec2 junction_span(std::uint32_t v0, std::uint32_t v1, std::size_t child) const;
+    bool inside_junction(const Stretch& s, std::size_t child) const;
+    void find_spans(std::uint32_t stretch, int thread, const float* p);
+    void meet(const Stretch& s, std::uint32_t stretch, std::uint32_t other, const float* p);
+    bool trace(std::size_t e, glm::vec2 span, const float* p);
+    std::atomic<std::uint64_t> lost{0};  // crossings beyond max_hits_per_ray this frame
+    std::vector<TracedRay> traced_rays;  // the rays the last check traced, any order
+    std::atomic<std::uint64_t> traced_count{0};
 };
 
 namespace {
@@ -233,6 +454,9 @@ std::size_t CollisionDetector::triangle_count() const {
 }
 std::size_t CollisionDetector::ray_count() const {
     return impl_->edges.size();
+}
+std::size_t CollisionDetector::stretch_count() const {
+    return impl_->stretches.size();
 }
 std::size_t CollisionDetector::branch_count() const {
     return impl_->tags.parent.size();
@@ -323,6 +547,8 @@ Result<CollisionDetector> CollisionDetector::create(const TreeModel& model,
         d.edges.push_back({v0, v1, mesh.branch_ids[v0]});
     }
     d.crossings.resize(options.max_crossings);
+    d.traced_rays.resize(d.edges.size());
+    if (options.broad_phase && !d.edges.empty()) d.build_stretches(model, edge_keys);
 
     // The device, its error callback, and the dynamic scene.
     const std::string config = options.threads > 0 ? "threads=" + std::to_string(d.threads) : "";
@@ -362,14 +588,639 @@ Result<CollisionDetector> CollisionDetector::create(const TreeModel& model,
     return detector;
 }
 
+// --- Broad phase -----------------------------------------------------------------------------
+
+// Cuts each branch's triangles (bark and leaf cards apart) into stretches along its skeleton
+// (rest pose): sorted by where their lowest vertex lies along it, a new stretch starting where a
+// triangle starts more than half the run's median triangle extent past the stretch's first; on a
+// generated tube, one ring-to-ring segment each. Gives each edge to the stretch of the first
+// triangle that has it, and sizes the per-frame buffers.
+void CollisionDetector::Impl::build_stretches(const TreeModel& model,
+                                              std::span<const std::uint64_t> edge_keys) {
+    const Mesh& mesh = model.mesh;
+    const std::size_t triangle_count = tags.triangle_branch.size();
+    const auto rest_at = [&](std::uint32_t v) { return load3(rest.data() + 3 * std::size_t{v}); };
+    // Where along its branch's skeleton each triangle starts (its lowest vertex, at rest) and
+    // how far along it reaches.
+    std::vector<double> start(triangle_count), extent(triangle_count);
+    for (std::size_t f = 0; f < triangle_count; ++f) {
+        const std::vector<SkeletonPoint>& skeleton =
+            model.branches[tags.triangle_branch[f]].skeleton;
+        double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+        for (int k = 0; k < 3; ++k) {
+            const double s = arc_position(skeleton, rest_at(indices[3 * f + k]));
+            lo = std::min(lo, s), hi = std::max(hi, s);
+        }
+        start[f] = lo;
+        extent[f] = hi - lo;
+    }
+    const auto material = [&](std::size_t f) { return mesh.materials[indices[3 * f]]; };
+    std::vector<std::uint32_t> sorted(triangle_count);
+    for (std::size_t f = 0; f < triangle_count; ++f)
+        sorted[f] = static_cast<std::uint32_t>(f);
+    std::sort(sorted.begin(), sorted.end(), [&](std::uint32_t x, std::uint32_t y) {
+        if (tags.triangle_branch[x] != tags.triangle_branch[y])
+            return tags.triangle_branch[x] < tags.triangle_branch[y];
+        if (material(x) != material(y)) return material(x) < material(y);
+        if (start[x] != start[y]) return start[x] < start[y];
+        return x < y;
+    });
+
+    // Runs of one branch and material; each cut where a triangle starts more than half the
+    // run's median triangle extent past the stretch's first one (a tube: one ring segment).
+    std::vector<std::uint32_t> stretch_of(triangle_count);
+    std::vector<double> extents;
+    std::vector<std::uint32_t> members, anchors;
+    std::vector<double> anchor_s;
+    for (std::size_t i = 0; i < triangle_count;) {
+        std::size_t end = i;
+        while (end < triangle_count &&
+               tags.triangle_branch[sorted[end]] == tags.triangle_branch[sorted[i]] &&
+               material(sorted[end]) == material(sorted[i]))
+            ++end;
+        extents.clear();
+        for (std::size_t j = i; j < end; ++j)
+            extents.push_back(extent[sorted[j]]);
+        std::nth_element(extents.begin(), extents.begin() + extents.size() / 2, extents.end());
+        const double tolerance = 0.5 * extents[extents.size() / 2];
+        const std::uint32_t branch = tags.triangle_branch[sorted[i]];
+        const std::vector<SkeletonPoint>& skeleton = model.branches[branch].skeleton;
+        for (std::size_t j = i; j < end;) {
+            const double s0 = start[sorted[j]];
+            const auto id = static_cast<std::uint32_t>(stretches.size());
+            members.clear();
+            std::size_t k = j;
+            for (; k < end && start[sorted[k]] <= s0 + tolerance; ++k) {
+                stretch_of[sorted[k]] = id;
+                members.insert(members.end(), indices.data() + 3 * std::size_t{sorted[k]},
+                               indices.data() + 3 * std::size_t{sorted[k]} + 3);
+            }
+            j = k;
+            std::sort(members.begin(), members.end());
+            members.erase(std::unique(members.begin(), members.end()), members.end());
+            Stretch stretch;
+            stretch.branch = branch;
+            stretch.first_vertex = static_cast<std::uint32_t>(stretch_vertices.size());
+            stretch.vertex_count = static_cast<std::uint32_t>(members.size());
+            stretch_vertices.insert(stretch_vertices.end(), members.begin(), members.end());
+            // Anchors: one vertex per rest position (a tube's seam repeats one), so that the
+            // means are the rings' centres; split at the middle of their span along the axis.
+            anchors = members;
+            const auto position_less = [&](std::uint32_t x, std::uint32_t y) {
+                const glm::vec3 a = rest_at(x), b = rest_at(y);
+                if (a.x != b.x) return a.x < b.x;
+                if (a.y != b.y) return a.y < b.y;
+                if (a.z != b.z) return a.z < b.z;
+                return x < y;
+            };
+            std::sort(anchors.begin(), anchors.end(), position_less);
+            anchors.erase(std::unique(anchors.begin(), anchors.end(),
+                                      [&](std::uint32_t x, std::uint32_t y) {
+                                          return rest_at(x) == rest_at(y);
+                                      }),
+                          anchors.end());
+            anchor_s.clear();
+            double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+            for (std::uint32_t v : anchors) {
+                anchor_s.push_back(arc_position(skeleton, rest_at(v)));
+                lo = std::min(lo, anchor_s.back()), hi = std::max(hi, anchor_s.back());
+            }
+            const double middle = 0.5 * (lo + hi);
+            stretch.first_anchor = static_cast<std::uint32_t>(stretch_anchors.size());
+            stretch.anchor_count = static_cast<std::uint32_t>(anchors.size());
+            for (int upper = 0; upper < 2; ++upper)
+                for (std::size_t a = 0; a < anchors.size(); ++a)
+                    if ((anchor_s[a] > middle) == (upper == 1)) {
+                        stretch_anchors.push_back(anchors[a]);
+                        if (upper == 0) ++stretch.lower_count;
+                    }
+            stretches.push_back(stretch);
+        }
+        i = end;
+    }
+
+    // Each edge belongs to the stretch of the first triangle that has it.
+    constexpr std::uint32_t none = std::numeric_limits<std::uint32_t>::max();
+    std::vector<std::uint32_t> owner(edges.size(), none);
+    for (std::size_t f = 0; f < triangle_count; ++f)
+        for (int k = 0; k < 3; ++k) {
+            const std::uint32_t a = indices[3 * f + k], b = indices[3 * f + (k + 1) % 3];
+            if (a == b) continue;
+            const std::uint64_t key = std::uint64_t{std::min(a, b)} << 32 | std::max(a, b);
+            const auto at = static_cast<std::size_t>(
+                std::lower_bound(edge_keys.begin(), edge_keys.end(), key) - edge_keys.begin());
+            if (owner[at] == none) owner[at] = stretch_of[f];
+        }
+    for (std::uint32_t e : owner)
+        ++stretches[e].edge_count;
+    std::uint32_t offset = 0;
+    for (Stretch& stretch : stretches) {
+        stretch.first_edge = offset;
+        offset += stretch.edge_count;
+        stretch.edge_count = 0;
+    }
+    stretch_edges.resize(edges.size());
+    for (std::size_t e = 0; e < edges.size(); ++e) {
+        Stretch& stretch = stretches[owner[e]];
+        stretch_edges[stretch.first_edge + stretch.edge_count++] = static_cast<std::uint32_t>(e);
+        if (edges[e].branch != stretch.branch) stretch.homogeneous = false;
+    }
+
+    // Frame buffers, and the grid's cell size: twice the median capsule at rest.
+    capsules.resize(stretches.size());
+    frame_scale = 0.0f;
+    for (float x : rest)
+        frame_scale = std::max(frame_scale, std::abs(x));
+    const float pad = 1e-5f * frame_scale + 1e-7f;
+    for (std::size_t i = 0; i < stretches.size(); ++i)
+        bound_stretch(i, rest.data(), pad);
+    std::vector<double> sizes;
+    for (const Capsule& c : capsules)
+        sizes.push_back(glm::length(c.a1 - c.a0) + 2.0 * c.radius);
+    std::nth_element(sizes.begin(), sizes.begin() + sizes.size() / 2, sizes.end());
+    const double median = sizes[sizes.size() / 2];
+    cell_size = median > 0.0 ? static_cast<float>(2.0 * median) : 1.0f;
+    const std::size_t cell_capacity = 8 * stretches.size() + 1024;
+    buckets.assign(cell_capacity + 1, 0);
+    fill.assign(cell_capacity + 1, 0);
+    grid.resize(16 * stretches.size() + 64);
+    order.resize(stretches.size());
+    stamps.assign(static_cast<std::size_t>(threads) * stretches.size(), 0);
+    spans.assign(edges.size(), glm::vec2(1.0f, 0.0f));
+    slot_edges.resize(edges.size());
+    slot_junction.assign(edges.size(), glm::vec2(1.0f, 0.0f));
+    for (std::size_t k = 0; k < edges.size(); ++k) {
+        const Edge& edge = slot_edges[k] = edges[stretch_edges[k]];
+        if (tags.parent[edge.branch] >= 0)
+            slot_junction[k] = junction_span(edge.v0, edge.v1, edge.branch);
+    }
+    std::vector<std::vector<std::uint32_t>> children(tags.parent.size());
+    for (std::size_t b = 0; b < tags.parent.size(); ++b)
+        if (tags.parent[b] >= 0)
+            children[static_cast<std::size_t>(tags.parent[b])].push_back(
+                static_cast<std::uint32_t>(b));
+    zone_first.assign(edges.size() + 1, 0);
+    for (std::size_t k = 0; k < edges.size(); ++k) {
+        zone_first[k] = static_cast<std::uint32_t>(zones.size());
+        for (std::uint32_t c : children[slot_edges[k].branch]) {
+            const glm::vec2 j = junction_span(slot_edges[k].v0, slot_edges[k].v1, c);
+            if (j.x <= j.y) zones.emplace_back(c, j);
+        }
+    }
+    zone_first[edges.size()] = static_cast<std::uint32_t>(zones.size());
+    std::vector<std::uint32_t> ends;
+    for (Stretch& stretch : stretches) {
+        stretch.inside_own_junction =
+            tags.parent[stretch.branch] >= 0 && inside_junction(stretch, stretch.branch);
+        // The ends of the parts of its edges outside the zone (shrunk as junction_span is).
+        stretch.first_outer = static_cast<std::uint32_t>(outer_points.size());
+        if (tags.parent[stretch.branch] < 0 || !stretch.homogeneous) continue;
+        const std::uint32_t end = stretch.first_edge + stretch.edge_count;
+        stretch.outer_whole = true;  // no edge enters the zone: the parts are the edges
+        for (std::uint32_t k = stretch.first_edge; k < end; ++k)
+            if (slot_junction[k].x <= slot_junction[k].y) stretch.outer_whole = false;
+        if (stretch.outer_whole) continue;
+        ends.clear();
+        for (std::uint32_t k = stretch.first_edge; k < end; ++k) {
+            const Edge& edge = slot_edges[k];
+            const glm::vec2 j = slot_junction[k];
+            const auto add = [&](float a, float b) {
+                // An edge's own end once per stretch; a point inside the edge always.
+                for (const float f : {a, b}) {
+                    if (f == 0.0f || f == 1.0f) {
+                        const std::uint32_t v = f == 0.0f ? edge.v0 : edge.v1;
+                        if (std::find(ends.begin(), ends.end(), v) != ends.end()) continue;
+                        ends.push_back(v);
+                        outer_points.push_back({v, v, 0.0f});
+                    } else {
+                        outer_points.push_back({edge.v0, edge.v1, f});
+                    }
+                }
+            };
+            if (!(j.x <= j.y)) {
+                add(0.0f, 1.0f);
+            } else if (j.x <= 0.0f) {
+                if (j.y < 1.0f) add(j.y, 1.0f);
+            } else if (j.y >= 1.0f) {
+                add(0.0f, j.x);
+            } else {
+                add(0.0f, j.x);
+                add(j.y, 1.0f);
+            }
+        }
+        stretch.outer_count = static_cast<std::uint32_t>(outer_points.size()) - stretch.first_outer;
+    }
+    for (std::size_t i = 0; i < stretches.size(); ++i)
+        bound_stretch(i, rest.data(), pad);
+}
+
+// Stretch i's capsule: the axis from the mean of its lower anchors to the mean of its upper
+// ones, the radius its vertices' largest distance from that axis, padded for rounding.
+void CollisionDetector::Impl::bound_stretch(std::size_t i, const float* p, float pad) {
+    const Stretch& s = stretches[i];
+    glm::vec3 lower(0.0f), upper(0.0f);
+    for (std::uint32_t k = 0; k < s.anchor_count; ++k) {
+        const glm::vec3 v = load3(p + 3 * std::size_t{stretch_anchors[s.first_anchor + k]});
+        (k < s.lower_count ? lower : upper) += v;
+    }
+    const std::uint32_t upper_count = s.anchor_count - s.lower_count;
+    if (s.lower_count == 0 || upper_count == 0) {
+        lower = upper = (lower + upper) / static_cast<float>(std::max(s.anchor_count, 1u));
+    } else {
+        lower /= static_cast<float>(s.lower_count);
+        upper /= static_cast<float>(upper_count);
+    }
+    const glm::vec3 axis = upper - lower;
+    const float axis2 = glm::dot(axis, axis);
+    const float inverse = axis2 > 0.0f ? 1.0f / axis2 : 0.0f;
+    float radius2 = 0.0f;
+    for (std::uint32_t k = 0; k < s.vertex_count; ++k) {
+        const glm::vec3 v = load3(p + 3 * std::size_t{stretch_vertices[s.first_vertex + k]});
+        const float t = std::clamp(glm::dot(v - lower, axis) * inverse, 0.0f, 1.0f);
+        const glm::vec3 gap = v - (lower + t * axis);
+        radius2 = std::max(radius2, glm::dot(gap, gap));
+    }
+    Capsule& c = capsules[i];
+    c.a0 = lower;
+    c.a1 = upper;
+    c.radius = std::sqrt(radius2) * (1.0f + 1e-5f) + pad;
+    c.outer_radius = c.radius;
+    c.outer_a0 = lower;
+    c.outer_a1 = upper;
+    if (!s.outer_whole) {
+        float outer2 = 0.0f, t_lo = 1.0f, t_hi = 0.0f;
+        for (std::uint32_t k = 0; k < s.outer_count; ++k) {
+            const EdgePoint& e = outer_points[s.first_outer + k];
+            const glm::vec3 a = load3(p + 3 * std::size_t{e.v0});
+            const glm::vec3 v = a + e.fraction * (load3(p + 3 * std::size_t{e.v1}) - a);
+            const float t = std::clamp(glm::dot(v - lower, axis) * inverse, 0.0f, 1.0f);
+            const glm::vec3 gap = v - (lower + t * axis);
+            outer2 = std::max(outer2, glm::dot(gap, gap));
+            t_lo = std::min(t_lo, t), t_hi = std::max(t_hi, t);
+        }
+        // Each point is within outer_radius of its own place on the axis, which lies in
+        // [t_lo, t_hi]; the ends are rounded, and so padded.
+        c.outer_radius = std::sqrt(outer2) * (1.0f + 1e-5f) + 2.0f * pad;
+        if (t_lo <= t_hi) {
+            c.outer_a0 = lower + t_lo * axis;
+            c.outer_a1 = lower + t_hi * axis;
+        } else {
+            c.outer_a0 = c.outer_a1 = lower;  // no part outside: nothing to meet
+        }
+    }
+    c.box_lo = glm::min(lower, upper) - c.radius;
+    c.box_hi = glm::max(lower, upper) + c.radius;
+}
+
+// The capsules' boxes into a uniform grid over their bounds (cells in x-fastest order, so that
+// neighbouring cells lie together in memory), and the stretches in the order of their first
+// cell, the order the queries go in. The cell size doubles until the frame fits the buffers.
+void CollisionDetector::Impl::build_grid() {
+    glm::vec3 lo(std::numeric_limits<float>::max()), hi(-std::numeric_limits<float>::max());
+    for (const Capsule& c : capsules) {
+        lo = glm::min(lo, c.box_lo);
+        hi = glm::max(hi, c.box_hi);
+    }
+    const double cells_available = double(buckets.size() - 1);
+    float size = cell_size;
+    for (;;) {
+        const float inverse = std::isfinite(size) ? 1.0f / size : 0.0f;
+        double cells = 1.0;
+        for (int axis = 0; axis < 3; ++axis) {
+            grid_last[axis] = cell_of(hi[axis], lo[axis], inverse, 1 << 20);
+            cells *= double(grid_last[axis]) + 1.0;
+        }
+        double entries = 0.0;
+        if (cells <= cells_available)
+            for (Capsule& c : capsules) {
+                double n = 1.0;
+                for (int axis = 0; axis < 3; ++axis) {
+                    c.cell_lo[axis] = cell_of(c.box_lo[axis], lo[axis], inverse, grid_last[axis]);
+                    c.cell_hi[axis] = cell_of(c.box_hi[axis], lo[axis], inverse, grid_last[axis]);
+                    n *= double(c.cell_hi[axis]) - double(c.cell_lo[axis]) + 1.0;
+                }
+                entries += n;
+            }
+        if ((cells <= cells_available && entries <= double(grid.size())) || inverse == 0.0f) break;
+        size *= 2.0f;
+    }
+    const auto nx = std::uint32_t(grid_last[0]) + 1, ny = std::uint32_t(grid_last[1]) + 1;
+    grid_nx = nx;
+    grid_ny = ny;
+    const auto cell = [&](std::int32_t i, std::int32_t j, std::int32_t k) {
+        return (std::uint32_t(k) * ny + std::uint32_t(j)) * nx + std::uint32_t(i);
+    };
+    const std::size_t used = std::size_t{nx} * ny * (std::size_t(grid_last[2]) + 1) + 1;
+    std::fill(buckets.begin(), buckets.begin() + static_cast<std::ptrdiff_t>(used), 0u);
+    std::fill(fill.begin(), fill.begin() + static_cast<std::ptrdiff_t>(used), 0u);
+    for (const Capsule& c : capsules) {
+        ++fill[cell(c.cell_lo[0], c.cell_lo[1], c.cell_lo[2]) + 1];
+        for (std::int32_t k = c.cell_lo[2]; k <= c.cell_hi[2]; ++k)
+            for (std::int32_t j = c.cell_lo[1]; j <= c.cell_hi[1]; ++j)
+                for (std::int32_t i = c.cell_lo[0]; i <= c.cell_hi[0]; ++i)
+                    ++buckets[cell(i, j, k) + 1];
+    }
+    for (std::size_t b = 1; b < used; ++b) {
+        buckets[b] += buckets[b - 1];
+        fill[b] += fill[b - 1];
+    }
+    // The query order (a counting sort by first cell), then the entries; `fill` ends up as
+    // each cell's end in `grid`, so it is restored from `buckets` as it goes.
+    for (std::size_t s = 0; s < capsules.size(); ++s) {
+        const Capsule& c = capsules[s];
+        order[fill[cell(c.cell_lo[0], c.cell_lo[1], c.cell_lo[2])]++] =
+            static_cast<std::uint32_t>(s);
+    }
+    std::copy(buckets.begin(), buckets.begin() + static_cast<std::ptrdiff_t>(used), fill.begin());
+    for (std::size_t s = 0; s < capsules.size(); ++s) {
+        const Capsule& c = capsules[s];
+        const GridEntry entry{c.box_lo, c.box_hi, static_cast<std::uint32_t>(s),
+                              stretches[s].branch};
+        for (std::int32_t k = c.cell_lo[2]; k <= c.cell_hi[2]; ++k)
+            for (std::int32_t j = c.cell_lo[1]; j <= c.cell_hi[1]; ++j)
+                for (std::int32_t i = c.cell_lo[0]; i <= c.cell_hi[0]; ++i)
+                    grid[fill[cell(i, j, k)]++] = entry;
+    }
+}
+
+// The junction interval of the rest edge r0–r1 in the zone of branch `child`: the fractions
+// along it within the zone, shrunk (0.99 of the squared radius, 1e-4 of the edge at each end)
+// so that the filter surely rejects every crossing there. Empty (lo > hi) if none.
+glm::vec2 CollisionDetector::Impl::junction_span(std::uint32_t v0, std::uint32_t v1,
+                                                 std::size_t child) const {
+    const glm::dvec3 r0 = dvec(load3(rest.data() + 3 * std::size_t{v0}));
+    const glm::dvec3 g = r0 - dvec(tags.junction_point[child]);
+    const glm::dvec3 h = dvec(load3(rest.data() + 3 * std::size_t{v1})) - r0;
+    double lo, hi;
+    if (!quadratic_interval(glm::dot(h, h), glm::dot(g, h),
+                            glm::dot(g, g) - 0.99 * double(tags.junction_radius2[child]), lo, hi))
+        return {1.0f, 0.0f};
+    lo = std::max(lo + 1e-4, -1.0), hi = std::min(hi - 1e-4, 2.0);
+    if (!(lo <= hi)) return {1.0f, 0.0f};
+    // Rounded inwards to float.
+    auto l = static_cast<float>(lo), h2 = static_cast<float>(hi);
+    if (double(l) < lo) l = std::nextafter(l, 2.0f);
+    if (double(h2) > hi) h2 = std::nextafter(h2, -1.0f);
+    return {l, h2};
+}
+
+// Whether every vertex of the stretch lies (at rest) well inside the junction zone of branch
+// `child` (0.97 of its squared radius): then the filter rejects every crossing of its edges
+// with the triangles of that junction's other branch.
+bool CollisionDetector::Impl::inside_junction(const Stretch& s, std::size_t child) const {
+    const glm::vec3 centre = tags.junction_point[child];
+    const float r2 = 0.97f * tags.junction_radius2[child];
+    for (std::uint32_t k = 0; k < s.vertex_count; ++k) {
+        const glm::vec3 d =
+            load3(rest.data() + 3 * std::size_t{stretch_vertices[s.first_vertex + k]}) - centre;
+        if (!(glm::dot(d, d) < r2)) return false;
+    }
+    return true;
+}
+
+// The spans of one stretch's edges that must be traced: the hull, over the other branches'
+// stretches whose capsules meet its own, of the part of the edge inside that capsule, less the
+// junction zone where the two are parent and child. A crossing lies on a triangle inside its
+// stretch's capsule, so none is left out; the span's ends are widened by 1e-3 of the edge.
+void CollisionDetector::Impl::find_spans(std::uint32_t stretch, int thread, const float* p) {
+    const Stretch& s = stretches[stretch];
+    const Capsule& mine = capsules[stretch];
+    std::fill_n(spans.begin() + s.first_edge, s.edge_count, glm::vec2(1.0f, 0.0f));  // empty
+    const std::uint32_t key = query_serial + stretch + 1;
+    std::uint32_t* stamp = stamps.data() + static_cast<std::size_t>(thread) * stretches.size();
+    for (std::int32_t l = mine.cell_lo[2]; l <= mine.cell_hi[2]; ++l)
+        for (std::int32_t j = mine.cell_lo[1]; j <= mine.cell_hi[1]; ++j) {
+            // A row of cells is one run of the grid.
+            const std::uint32_t row = (std::uint32_t(l) * grid_ny + std::uint32_t(j)) * grid_nx;
+            const std::uint32_t first = buckets[row + std::uint32_t(mine.cell_lo[0])];
+            const std::uint32_t last = buckets[row + std::uint32_t(mine.cell_hi[0]) + 1];
+            for (std::uint32_t at = first; at < last; ++at) {
+                const GridEntry& entry = grid[at];
+                if ((entry.branch == s.branch && s.homogeneous) ||
+                    glm::any(glm::lessThan(mine.box_hi, entry.box_lo)) ||
+                    glm::any(glm::greaterThan(mine.box_lo, entry.box_hi)))
+                    continue;
+                const std::uint32_t other = entry.stretch;
+                if (stamp[other] == key) continue;  // met in another cell
+                stamp[other] = key;
+                meet(s, stretch, other, p);
+            }
+        }
+}
+
+// One stretch's edges against the capsule of another branch's stretch: widens their spans.
+void CollisionDetector::Impl::meet(const Stretch& s, std::uint32_t stretch, std::uint32_t other,
+                                   const float* p) {
+    const Capsule& mine = capsules[stretch];
+    const Stretch& t = stretches[other];
+    const Capsule& theirs = capsules[other];
+    const bool skip = t.branch == s.branch || tags.rest_pair(s.branch, t.branch);
+    if (skip && s.homogeneous) return;
+    const double reach = double(mine.radius) + double(theirs.radius);
+    if (segment_distance2(mine.a0, mine.a1, theirs.a0, theirs.a1) > reach * reach) return;
+    // Parent and child: the junction zone of the child.
+    std::int64_t pair_child = -1;
+    if (tags.parent[s.branch] == static_cast<std::int32_t>(t.branch))
+        pair_child = s.branch;
+    else if (tags.parent[t.branch] == static_cast<std::int32_t>(s.branch))
+        pair_child = t.branch;
+    if (s.homogeneous && pair_child >= 0 &&
+        (pair_child == s.branch ? s.inside_own_junction
+                                : inside_junction(s, static_cast<std::size_t>(pair_child))))
+        return;
+    // A child against its parent: only the parts of its edges outside its zone count.
+    if (s.homogeneous && pair_child == s.branch) {
+        const double outer = double(mine.outer_radius) + double(theirs.radius);
+        if (segment_distance2(mine.outer_a0, mine.outer_a1, theirs.a0, theirs.a1) > outer * outer)
+            return;
+    }
+    // Rounding of the sub-segments below: well within this.
+    const float reach_pad = 1e-5f * frame_scale + 1e-7f;
+    for (std::uint32_t k = 0; k < s.edge_count; ++k) {
+        const std::uint32_t slot = s.first_edge + k;
+        const Edge& edge = slot_edges[slot];
+        std::int64_t child = pair_child;
+        if (edge.branch != s.branch) {
+            if (edge.branch == t.branch || tags.rest_pair(edge.branch, t.branch)) continue;
+            child = -1;
+            if (tags.parent[edge.branch] == static_cast<std::int32_t>(t.branch))
+                child = edge.branch;
+            else if (tags.parent[t.branch] == static_cast<std::int32_t>(edge.branch))
+                child = t.branch;
+        } else if (skip) {
+            continue;
+        }
+        glm::vec2 junction(1.0f, 0.0f);
+        if (child >= 0) {
+            if (child == edge.branch) {
+                junction = slot_junction[slot];
+            } else {
+                for (std::uint32_t z = zone_first[slot]; z < zone_first[slot + 1]; ++z)
+                    if (zones[z].first == child) junction = zones[z].second;
+            }
+            if (junction.x <= 0.0f && junction.y >= 1.0f) continue;  // all inside the zone
+        }
+        const glm::vec3 p0 = load3(p + 3 * std::size_t{edge.v0});
+        const glm::vec3 p1 = load3(p + 3 * std::size_t{edge.v1});
+        // A quick test first: does a part of the edge outside the zone come within reach of
+        // the capsule (its box, then its axis)?
+        glm::vec2 outside[2] = {{0.0f, 1.0f}, {1.0f, 0.0f}};
+        if (junction.x <= junction.y) {
+            if (junction.x <= 0.0f) {
+                outside[0].x = junction.y;
+            } else if (junction.y >= 1.0f) {
+                outside[0].y = junction.x;
+            } else {
+                outside[0].y = junction.x;
+                outside[1] = {junction.y, 1.0f};
+            }
+        }
+        bool near = false;
+        for (const glm::vec2 part : outside) {
+            if (near || !(part.x <= part.y)) continue;
+            const glm::vec3 q0 = p0 + part.x * (p1 - p0), q1 = p0 + part.y * (p1 - p0);
+            if (glm::any(glm::lessThan(glm::max(q0, q1), theirs.box_lo - reach_pad)) ||
+                glm::any(glm::greaterThan(glm::min(q0, q1), theirs.box_hi + reach_pad)))
+                continue;
+            const double within = double(theirs.radius) + double(reach_pad);
+            near = segment_distance2(q0, q1, theirs.a0, theirs.a1) <= within * within;
+        }
+        if (!near) continue;
+        Interval part = capsule_interval(p0, p1 - p0, theirs);
+        if (part.empty()) continue;
+        if (junction.x <= junction.y) {
+            const double lo = junction.x, hi = junction.y;
+            if (lo <= part.lo && hi >= part.hi) continue;
+            if (lo <= part.lo && hi > part.lo)
+                part.lo = hi;
+            else if (hi >= part.hi && lo < part.hi)
+                part.hi = lo;
+        }
+        glm::vec2& span = spans[slot];
+        span.x = std::min(span.x, static_cast<float>(part.lo) - 1e-3f);
+        span.y = std::max(span.y, static_cast<float>(part.hi) + 1e-3f);
+    }
+}
+
+// Traces edge e over the fraction `span` of its length (within the end margins) and records the
+// crossings its filter collected. Thread-safe. Returns whether a ray was cast.
+bool CollisionDetector::Impl::trace(std::size_t e, glm::vec2 span, const float* p) {
+    const Edge& edge = edges[e];
+    const auto [p0, dir, length] = edge_segment(p, edge);
+    if (!(length > 0.0f)) return false;
+    RayContext ray;
+    rtcInitIntersectContext(&ray.base);
+    ray.base.filter = collect_crossings;
+    ray.tags = &tags;
+    ray.branch = edge.branch;
+    ray.rest0 = load3(rest.data() + 3 * std::size_t{edge.v0});
+    ray.rest1 = load3(rest.data() + 3 * std::size_t{edge.v1});
+    ray.length = length;
+    RTCRayHit hit = edge_ray(p0, dir, length, span);
+    if (!(hit.ray.tnear <= hit.ray.tfar)) return false;
+    const std::uint64_t ray_slot = traced_count.fetch_add(1, std::memory_order_relaxed);
+    if (ray_slot < traced_rays.size())
+        traced_rays[ray_slot] = TracedRay{static_cast<std::uint32_t>(e), span};
+    rtcIntersect1(scene, &ray.base, &hit);
+    if (ray.overflow) lost.fetch_add(ray.overflow, std::memory_order_relaxed);
+    if (ray.count == 0) return true;
+
+    // In order along the edge, then each crossing's depth from the stretch inside.
+    for (std::uint32_t i = 1; i < ray.count; ++i)
+        for (std::uint32_t j = i; j > 0 && ray.t[j] < ray.t[j - 1]; --j) {
+            std::swap(ray.t[j], ray.t[j - 1]);
+            std::swap(ray.triangle[j], ray.triangle[j - 1]);
+            std::swap(ray.u[j], ray.u[j - 1]);
+            std::swap(ray.v[j], ray.v[j - 1]);
+        }
+    glm::vec3 normal[max_hits_per_ray];
+    bool entering[max_hits_per_ray];
+    for (std::uint32_t i = 0; i < ray.count; ++i) {
+        const std::uint32_t* tri = indices.data() + 3 * std::size_t{ray.triangle[i]};
+        const glm::vec3 a = load3(p + 3 * std::size_t{tri[0]});
+        const glm::vec3 n = glm::cross(load3(p + 3 * std::size_t{tri[1]}) - a,
+                                       load3(p + 3 * std::size_t{tri[2]}) - a);
+        const float n_length = glm::length(n);
+        normal[i] = n_length > 0.0f ? n / n_length : glm::vec3(0.0f);
+        entering[i] = glm::dot(dir, normal[i]) < 0.0f;
+    }
+    for (std::uint32_t i = 0; i < ray.count; ++i) {
+        const std::uint32_t other = tags.triangle_branch[ray.triangle[i]];
+        float inside = entering[i] ? length - ray.t[i] : ray.t[i];
+        if (entering[i]) {
+            for (std::uint32_t j = i + 1; j < ray.count; ++j)
+                if (tags.triangle_branch[ray.triangle[j]] == other && !entering[j]) {
+                    inside = 0.5f * (ray.t[j] - ray.t[i]);
+                    break;
+                }
+        } else {
+            for (std::uint32_t j = i; j-- > 0;)
+                if (tags.triangle_branch[ray.triangle[j]] == other && entering[j]) {
+                    inside = 0.5f * (ray.t[i] - ray.t[j]);
+                    break;
+                }
+        }
+        Crossing c;
+        c.edge = static_cast<std::uint32_t>(e);
+        c.triangle = ray.triangle[i];
+        c.t = ray.t[i];
+        c.point = p0 + ray.t[i] * dir;
+        // No point of a branch is deeper below its surface than its radius: this bounds the
+        // estimate where an exit was missed (a twisted, strongly deformed stretch).
+        c.depth = std::min(inside * std::abs(glm::dot(dir, normal[i])), tags.max_radius[other]);
+        const std::uint32_t inside_vertex = entering[i] ? edge.v1 : edge.v0;
+        const std::uint32_t* tri = indices.data() + 3 * std::size_t{ray.triangle[i]};
+        std::uint32_t nearest = tri[0];
+        float nearest2 = std::numeric_limits<float>::infinity();
+        for (int k = 0; k < 3; ++k) {
+            const glm::vec3 q = load3(p + 3 * std::size_t{tri[k]}) - c.point;
+            if (glm::dot(q, q) < nearest2) {
+                nearest2 = glm::dot(q, q);
+                nearest = tri[k];
+            }
+        }
+        // The crossing point as each surface has it: along the edge, and in the triangle
+        // (Embree's u, v: the point is (1 − u − v)·p0 + u·p1 + v·p2).
+        const float along = std::clamp(ray.t[i] / length, 0.0f, 1.0f);
+        const ContactPoint on_edge{{edge.v0, edge.v1, edge.v0}, {1.0f - along, along, 0.0f}};
+        const ContactPoint on_triangle{{tri[0], tri[1], tri[2]},
+                                       {1.0f - ray.u[i] - ray.v[i], ray.u[i], ray.v[i]}};
+        // The edge's branch leaves the other's surface along that surface's normal.
+        if (edge.branch < other) {
+            c.a = edge.branch;
+            c.b = other;
+            c.push_a = normal[i];
+            c.vertex_a = inside_vertex;
+            c.vertex_b = nearest;
+            c.on_a = on_edge;
+            c.on_b = on_triangle;
+        } else {
+            c.a = other;
+            c.b = edge.branch;
+            c.push_a = -normal[i];
+            c.vertex_a = nearest;
+            c.vertex_b = inside_vertex;
+            c.on_a = on_triangle;
+            c.on_b = on_edge;
+        }
+        const std::uint64_t slot = crossing_count.fetch_add(1, std::memory_order_relaxed);
+        if (slot < crossings.size()) crossings[slot] = c;
+    }
+    return true;
+}
+
 Status CollisionDetector::update_scene(std::span<const float> positions) {
     Impl& d = *impl_;
     if (positions.size() != 3 * d.vertex_count)
         return error("collisions: ", positions.size(), " position floats for ", d.vertex_count,
                      " vertices (", 3 * d.vertex_count, " expected)");
-    for (std::size_t i = 0; i < positions.size(); ++i)
+    float scale = 0.0f;
+    for (std::size_t i = 0; i < positions.size(); ++i) {
         if (!std::isfinite(positions[i]))
             return error("collisions: vertex ", i / 3, " has a NaN or infinite position");
+        scale = std::max(scale, std::abs(positions[i]));
+    }
+    d.frame_scale = scale;
     std::copy(positions.begin(), positions.end(), d.vertices.begin());
     if (d.geometry) {
         rtcUpdateGeometryBuffer(d.geometry, RTC_BUFFER_TYPE_VERTEX, 0);
@@ -383,122 +1234,61 @@ Status CollisionDetector::check(std::span<const float> positions, FrameCollision
     Impl& d = *impl_;
     out.contacts.clear();
     out.rays = 0;
+    out.traced = 0;
     out.crossings = 0;
     out.truncated = false;
     if (Status s = update_scene(positions); !s) return s;
     if (d.tags.parent.size() < 2 || !d.geometry) return ok_status();
 
     d.crossing_count.store(0, std::memory_order_relaxed);
+    d.lost.store(0, std::memory_order_relaxed);
+    d.traced_count.store(0, std::memory_order_relaxed);
     const float* p = d.vertices.data();
-    const auto edge_count = static_cast<std::int64_t>(d.edges.size());
-    std::atomic<std::uint64_t> lost{0};
-#pragma omp parallel for schedule(dynamic, 512) num_threads(d.threads) if (d.threads > 1)
-    for (std::int64_t e = 0; e < edge_count; ++e) {
-        const Edge& edge = d.edges[static_cast<std::size_t>(e)];
-        const auto [p0, dir, length] = edge_segment(p, edge);
-        if (!(length > 0.0f)) continue;
-        RayContext ray;
-        rtcInitIntersectContext(&ray.base);
-        ray.base.filter = collect_crossings;
-        ray.tags = &d.tags;
-        ray.branch = edge.branch;
-        ray.rest0 = load3(d.rest.data() + 3 * std::size_t{edge.v0});
-        ray.rest1 = load3(d.rest.data() + 3 * std::size_t{edge.v1});
-        ray.length = length;
-        RTCRayHit hit = edge_ray(p0, dir, length);
-        rtcIntersect1(d.scene, &ray.base, &hit);
-        if (ray.overflow) lost.fetch_add(ray.overflow, std::memory_order_relaxed);
-        if (ray.count == 0) continue;
-
-        // In order along the edge, then each crossing's depth from the stretch inside.
-        for (std::uint32_t i = 1; i < ray.count; ++i)
-            for (std::uint32_t j = i; j > 0 && ray.t[j] < ray.t[j - 1]; --j) {
-                std::swap(ray.t[j], ray.t[j - 1]);
-                std::swap(ray.triangle[j], ray.triangle[j - 1]);
-                std::swap(ray.u[j], ray.u[j - 1]);
-                std::swap(ray.v[j], ray.v[j - 1]);
-            }
-        glm::vec3 normal[max_hits_per_ray];
-        bool entering[max_hits_per_ray];
-        for (std::uint32_t i = 0; i < ray.count; ++i) {
-            const std::uint32_t* tri = d.indices.data() + 3 * std::size_t{ray.triangle[i]};
-            const glm::vec3 a = load3(p + 3 * std::size_t{tri[0]});
-            const glm::vec3 n = glm::cross(load3(p + 3 * std::size_t{tri[1]}) - a,
-                                           load3(p + 3 * std::size_t{tri[2]}) - a);
-            const float n_length = glm::length(n);
-            normal[i] = n_length > 0.0f ? n / n_length : glm::vec3(0.0f);
-            entering[i] = glm::dot(dir, normal[i]) < 0.0f;
+    std::uint64_t traced = 0;
+    // Every edge, whole: without the broad phase, or for a frame so large (|x| ≥ 1e15 m) that
+    // its capsules' squared radii could overflow.
+    if (d.stretches.empty() || !(d.frame_scale < 1e15f)) {
+        const auto edge_count = static_cast<std::int64_t>(d.edges.size());
+#pragma omp parallel for schedule(dynamic, 512) num_threads(d.threads) if (d.threads > 1) \
+    reduction(+ : traced)
+        for (std::int64_t e = 0; e < edge_count; ++e)
+            traced += d.trace(static_cast<std::size_t>(e), glm::vec2(0.0f, 1.0f), p) ? 1 : 0;
+    } else {
+        // Capsules, the grid, then per stretch: its edges' spans and their rays. One parallel
+        // region, dynamic chunks: on a shared machine a barrier waits a whole time slice when
+        // a thread that still holds work is descheduled.
+        const auto stretch_count = static_cast<std::int64_t>(d.stretches.size());
+        const float pad = 1e-5f * d.frame_scale + 1e-7f;
+        if (d.query_serial > std::numeric_limits<std::uint32_t>::max() - 2 * d.stretches.size()) {
+            std::fill(d.stamps.begin(), d.stamps.end(), 0u);
+            d.query_serial = 0;
         }
-        for (std::uint32_t i = 0; i < ray.count; ++i) {
-            const std::uint32_t other = d.tags.triangle_branch[ray.triangle[i]];
-            float inside = entering[i] ? length - ray.t[i] : ray.t[i];
-            if (entering[i]) {
-                for (std::uint32_t j = i + 1; j < ray.count; ++j)
-                    if (d.tags.triangle_branch[ray.triangle[j]] == other && !entering[j]) {
-                        inside = 0.5f * (ray.t[j] - ray.t[i]);
-                        break;
-                    }
-            } else {
-                for (std::uint32_t j = i; j-- > 0;)
-                    if (d.tags.triangle_branch[ray.triangle[j]] == other && entering[j]) {
-                        inside = 0.5f * (ray.t[i] - ray.t[j]);
-                        break;
-                    }
+#pragma omp parallel num_threads(d.threads) if (d.threads > 1)
+        {
+#pragma omp for schedule(dynamic, 256)
+            for (std::int64_t i = 0; i < stretch_count; ++i)
+                d.bound_stretch(static_cast<std::size_t>(i), p, pad);
+#pragma omp single
+            d.build_grid();
+#pragma omp for schedule(dynamic, 16) reduction(+ : traced) nowait
+            for (std::int64_t i = 0; i < stretch_count; ++i) {
+                const std::uint32_t stretch = d.order[static_cast<std::size_t>(i)];
+                d.find_spans(stretch, omp_get_thread_num(), p);
+                const Stretch& s = d.stretches[stretch];
+                for (std::uint32_t slot = s.first_edge; slot < s.first_edge + s.edge_count; ++slot)
+                    if (d.spans[slot].x <= d.spans[slot].y)
+                        traced += d.trace(d.stretch_edges[slot], d.spans[slot], p) ? 1 : 0;
             }
-            Crossing c;
-            c.edge = static_cast<std::uint32_t>(e);
-            c.triangle = ray.triangle[i];
-            c.t = ray.t[i];
-            c.point = p0 + ray.t[i] * dir;
-            // No point of a branch is deeper below its surface than its radius: this bounds
-            // the estimate where an exit was missed (a twisted, strongly deformed stretch).
-            c.depth =
-                std::min(inside * std::abs(glm::dot(dir, normal[i])), d.tags.max_radius[other]);
-            const std::uint32_t inside_vertex = entering[i] ? edge.v1 : edge.v0;
-            const std::uint32_t* tri = d.indices.data() + 3 * std::size_t{ray.triangle[i]};
-            std::uint32_t nearest = tri[0];
-            float nearest2 = std::numeric_limits<float>::infinity();
-            for (int k = 0; k < 3; ++k) {
-                const glm::vec3 q = load3(p + 3 * std::size_t{tri[k]}) - c.point;
-                if (glm::dot(q, q) < nearest2) {
-                    nearest2 = glm::dot(q, q);
-                    nearest = tri[k];
-                }
-            }
-            // The crossing point as each surface has it: along the edge, and in the triangle
-            // (Embree's u, v: the point is (1 − u − v)·p0 + u·p1 + v·p2).
-            const float along = std::clamp(ray.t[i] / length, 0.0f, 1.0f);
-            const ContactPoint on_edge{{edge.v0, edge.v1, edge.v0}, {1.0f - along, along, 0.0f}};
-            const ContactPoint on_triangle{{tri[0], tri[1], tri[2]},
-                                           {1.0f - ray.u[i] - ray.v[i], ray.u[i], ray.v[i]}};
-            // The edge's branch leaves the other's surface along that surface's normal.
-            if (edge.branch < other) {
-                c.a = edge.branch;
-                c.b = other;
-                c.push_a = normal[i];
-                c.vertex_a = inside_vertex;
-                c.vertex_b = nearest;
-                c.on_a = on_edge;
-                c.on_b = on_triangle;
-            } else {
-                c.a = other;
-                c.b = edge.branch;
-                c.push_a = -normal[i];
-                c.vertex_a = nearest;
-                c.vertex_b = inside_vertex;
-                c.on_a = on_triangle;
-                c.on_b = on_edge;
-            }
-            const std::uint64_t slot = d.crossing_count.fetch_add(1, std::memory_order_relaxed);
-            if (slot < d.crossings.size()) d.crossings[slot] = c;
         }
+        d.query_serial += static_cast<std::uint32_t>(d.stretches.size());
     }
     if (Status s = d.take_device_error("tracing"); !s) return s;
 
-    const std::uint64_t found = d.crossing_count.load() + lost.load();
+    const std::uint64_t found = d.crossing_count.load() + d.lost.load();
     const std::size_t kept = static_cast<std::size_t>(
         std::min<std::uint64_t>(d.crossing_count.load(), d.crossings.size()));
     out.rays = d.edges.size();
+    out.traced = traced;
     out.crossings = found;
     out.truncated = found > kept;
     // A total order, so the contacts do not depend on which thread found what first.
@@ -536,21 +1326,29 @@ Status CollisionDetector::check(std::span<const float> positions, FrameCollision
     return ok_status();
 }
 
-Result<std::uint64_t> CollisionDetector::trace_bare(std::span<const float> positions) {
+Result<std::uint64_t> CollisionDetector::trace_bare(std::span<const float> positions,
+                                                    BareRays rays) {
     Impl& d = *impl_;
     if (Status s = update_scene(positions); !s) return s.error();
     if (!d.geometry) return std::uint64_t{0};
     const float* p = d.vertices.data();
-    const auto edge_count = static_cast<std::int64_t>(d.edges.size());
+    const bool all = rays == BareRays::all_edges;
+    const auto count = static_cast<std::int64_t>(
+        all ? d.edges.size()
+            : std::min<std::uint64_t>(d.traced_count.load(), d.traced_rays.size()));
     std::uint64_t hits = 0;
 #pragma omp parallel for schedule(dynamic, 512) num_threads(d.threads) if (d.threads > 1) \
     reduction(+ : hits)
-    for (std::int64_t e = 0; e < edge_count; ++e) {
-        const auto [p0, dir, length] = edge_segment(p, d.edges[static_cast<std::size_t>(e)]);
+    for (std::int64_t i = 0; i < count; ++i) {
+        const std::size_t e =
+            all ? static_cast<std::size_t>(i) : d.traced_rays[static_cast<std::size_t>(i)].edge;
+        const auto [p0, dir, length] = edge_segment(p, d.edges[e]);
         if (!(length > 0.0f)) continue;
         RTCIntersectContext context;
         rtcInitIntersectContext(&context);
-        RTCRayHit hit = edge_ray(p0, dir, length);
+        RTCRayHit hit =
+            edge_ray(p0, dir, length,
+                     all ? glm::vec2(0.0f, 1.0f) : d.traced_rays[static_cast<std::size_t>(i)].span);
         rtcIntersect1(d.scene, &context, &hit);
         if (hit.hit.geomID != RTC_INVALID_GEOMETRY_ID) ++hits;
     }
@@ -558,7 +1356,7 @@ Result<std::uint64_t> CollisionDetector::trace_bare(std::span<const float> posit
     return hits;
 }
 
-// --- Report -------------------------------------------------------------------------------------
+// --- Report ----------------------------------------------------------------------------------
 
 CollisionReport::CollisionReport(std::size_t branch_count, bool include_leaves, bool response)
     : branch_count_(branch_count), include_leaves_(include_leaves), response_(response) {}
@@ -679,7 +1477,7 @@ Status write_collision_report(const CollisionReport& report, const std::string& 
     });
 }
 
-// --- Response -----------------------------------------------------------------------------------
+// --- Response --------------------------------------------------------------------------------
 
 Result<CollisionResponse> CollisionResponse::create(const Binding& binding,
                                                     std::span<const float> control_stiffness,

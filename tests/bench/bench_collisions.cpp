@@ -1,9 +1,12 @@
 // bench_collisions: the per-frame collision check of a ~100k-triangle tree in a storm on 2 cores
-// (goal ≤ 5 ms a frame), against the same edge rays traced with a bare rtcIntersect1 on the same
-// scene in the same run (goal: the diagnostic keeps ≥ 0.7 of that throughput), and the scene's
-// refit against a rebuild per frame. Medians over the clip's frames, and the machine's load.
+// (goal ≤ 5 ms a frame). Per frame, back to back in one process: the check with its broad phase;
+// a bare rtcIntersect1 over the SAME reduced rays (the edges and spans that check traced); the
+// check tracing every edge whole (broad phase off); a bare rtcIntersect1 over every edge. The two
+// checks must agree bit for bit. Then the scene's refit against a rebuild, and the response on
+// the same storm. Medians over the clip's frames, and the machine's load.
 // --smoke: a tiny tree, a few frames.
 
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -43,6 +46,7 @@ int fail(const Error& e) {
 
 int main(int argc, char** argv) {
     const bool smoke = bench::smoke_mode(argc, argv);
+    std::uint64_t at = 0;
     std::printf("bench_collisions%s\nload average at start: %s\n", smoke ? " (smoke)" : "",
                 load_average().c_str());
     const int threads = 2;
@@ -83,35 +87,78 @@ int main(int argc, char** argv) {
     options.threads = threads;
     Result<CollisionDetector> refit = CollisionDetector::create(*tree, options);
     if (!refit) return fail(refit.error());
+    options.broad_phase = false;
+    Result<CollisionDetector> whole = CollisionDetector::create(*tree, options);
+    if (!whole) return fail(whole.error());
+    options.broad_phase = true;
+    options.threads = 1;
+    Result<CollisionDetector> single = CollisionDetector::create(*tree, options);
+    if (!single) return fail(single.error());
+    options.threads = threads;
     options.update = SceneUpdate::rebuild;
     Result<CollisionDetector> rebuild = CollisionDetector::create(*tree, options);
     if (!rebuild) return fail(rebuild.error());
     std::printf(
-        "tree: birch bark, detail %.2f: %zu vertices, %zu triangles, %zu edge rays, "
-        "%zu branches; %llu storm frames, %d threads\n",
+        "tree: birch bark, detail %.2f: %zu vertices, %zu triangles, %zu edges, %zu branches, "
+        "%zu broad-phase stretches; %llu storm frames, %d threads\n",
         static_cast<double>(generate.detail), tree->mesh.vertex_count(), refit->triangle_count(),
-        refit->ray_count(), refit->branch_count(),
+        refit->ray_count(), refit->branch_count(), refit->stretch_count(),
         static_cast<unsigned long long>(clip->frame_count), threads);
 
+    // Per frame, back to back: the check with its broad phase, a bare rtcIntersect1 over the
+    // same rays (the edges and spans that check traced), the check tracing every edge whole
+    // (the broad phase off), and a bare rtcIntersect1 over every edge. The two checks must give
+    // the same contacts, bit for bit.
     const int repeats = smoke ? 3 : static_cast<int>(3 * clip->frame_count);
-    FrameCollisions result;
-    std::uint64_t at = 0, contacts = 0, colliding = 0, bare_hits = 0;
+    FrameCollisions result, full, one;
+    std::uint64_t contacts = 0, colliding = 0, bare_hits = 0, traced = 0, mismatches = 0;
+    std::vector<double> check, bare, check_all, bare_all, check_single, traced_fraction;
     bool failed = false;
-    const double cpu_start = cpu_seconds();
-    const double check = bench::median_seconds(repeats, [&] {
-        if (!refit->check(frame(at++), result)) failed = true;
+    double check_cpu = 0.0;
+    const auto seconds = [](auto&& body) {
+        const auto start = std::chrono::steady_clock::now();
+        body();
+        return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    };
+    for (int r = -1; r < repeats; ++r) {  // r = -1: warm-up
+        const std::span<const float> positions = frame(static_cast<std::uint64_t>(r + 1));
+        const double cpu0 = cpu_seconds();
+        const double t_check = seconds([&] { failed |= !refit->check(positions, result); });
+        const double cpu1 = cpu_seconds();
+        const double t_bare = seconds([&] {
+            Result<std::uint64_t> hits =
+                refit->trace_bare(positions, CollisionDetector::BareRays::last_check);
+            if (!hits)
+                failed = true;
+            else
+                bare_hits += r >= 0 ? *hits : 0;
+        });
+        const double t_check_all = seconds([&] { failed |= !whole->check(positions, full); });
+        const double t_bare_all = seconds([&] { failed |= !whole->trace_bare(positions); });
+        const double t_single = seconds([&] { failed |= !single->check(positions, one); });
+        if (r < 0) continue;
+        check.push_back(t_check);
+        bare.push_back(t_bare);
+        check_all.push_back(t_check_all);
+        bare_all.push_back(t_bare_all);
+        check_single.push_back(t_single);
+        check_cpu += cpu1 - cpu0;
+        traced += result.traced;
+        traced_fraction.push_back(static_cast<double>(result.traced) /
+                                  static_cast<double>(result.rays));
         contacts += result.contacts.size();
         colliding += result.contacts.empty() ? 0 : 1;
-    });
-    const double check_cpu = (cpu_seconds() - cpu_start) / (repeats + 1);
-    at = 0;
-    const double bare = bench::median_seconds(repeats, [&] {
-        Result<std::uint64_t> hits = refit->trace_bare(frame(at++));
-        if (!hits)
-            failed = true;
-        else
-            bare_hits += *hits;
-    });
+        bool same =
+            result.contacts.size() == full.contacts.size() && result.crossings == full.crossings;
+        for (std::size_t i = 0; same && i < result.contacts.size(); ++i) {
+            const BranchContact &x = result.contacts[i], &y = full.contacts[i];
+            same = x.branch_a == y.branch_a && x.branch_b == y.branch_b && x.point == y.point &&
+                   x.depth == y.depth && x.normal == y.normal && x.crossings == y.crossings &&
+                   x.vertex_a == y.vertex_a && x.vertex_b == y.vertex_b;
+        }
+        mismatches += same ? 0 : 1;
+    }
+    check_cpu /= repeats;
     at = 0;
     const double update_refit = bench::median_seconds(repeats, [&] {
         if (!refit->update_scene(frame(at++))) failed = true;
@@ -128,24 +175,37 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "bench_collisions: a check failed\n");
         return 1;
     }
+    const double m_check = bench::median(check), m_bare = bench::median(bare);
+    const double m_check_all = bench::median(check_all), m_bare_all = bench::median(bare_all);
 
-    bench::report("check per frame (refit), median", check * 1e3, "ms (goal <= 5)");
+    bench::report("check per frame (refit, broad phase), median", m_check * 1e3, "ms (goal <= 5)");
     bench::report("  process CPU time per check (all threads)", check_cpu * 1e3, "ms");
     bench::report("  of which scene refit", update_refit * 1e3, "ms");
-    bench::report("bare rtcIntersect1, same rays, incl. refit", bare * 1e3, "ms");
-    bench::report("throughput ratio check / bare", bare / check, "(goal >= 0.7)");
-    bench::report("tracing only: ratio (bare - refit) / (check - refit)",
-                  (bare - update_refit) / (check - update_refit), "");
+    bench::report("  rays traced (the broad phase's), mean per frame",
+                  static_cast<double>(traced) / repeats, "rays");
+    bench::report("  of the edges, median per frame", bench::median(traced_fraction), "");
+    bench::report("bare rtcIntersect1, the SAME reduced rays, incl. refit", m_bare * 1e3, "ms");
+    bench::report("throughput ratio check / bare (same rays)", m_bare / m_check, "(goal >= 0.7)");
+    bench::report("check tracing every edge whole (broad phase off)", m_check_all * 1e3, "ms");
+    bench::report("bare rtcIntersect1, every edge, incl. refit", m_bare_all * 1e3, "ms");
+    bench::report("throughput ratio, every edge: check / bare", m_bare_all / m_check_all, "");
+    bench::report("speed-up of the broad phase (same run)", m_check_all / m_check, "x");
+    bench::report("check with the broad phase on 1 thread (same run)",
+                  bench::median(check_single) * 1e3, "ms");
+    std::printf("broad phase vs every edge: %llu of %d frames differ (must be 0)\n",
+                static_cast<unsigned long long>(mismatches), repeats);
     bench::report("scene rebuild per frame", update_rebuild * 1e3, "ms");
     bench::report("check per frame (rebuild)", check_rebuild * 1e3, "ms");
     bench::report("refit speed-up over rebuild (update)", update_rebuild / update_refit, "x");
-    bench::report("refit speed-up over rebuild (whole check)", check_rebuild / check, "x");
-    bench::report("rays per second (check)", static_cast<double>(refit->ray_count()) / check,
-                  "rays/s");
+    bench::report("refit speed-up over rebuild (whole check)", check_rebuild / m_check, "x");
     std::printf("frames with collisions in the timed checks: %llu; contacts %llu; bare hits %llu\n",
                 static_cast<unsigned long long>(colliding),
                 static_cast<unsigned long long>(contacts),
                 static_cast<unsigned long long>(bare_hits));
+    if (mismatches != 0) {
+        std::fprintf(stderr, "bench_collisions: the broad phase changed the result\n");
+        return 1;
+    }
 
     // The response: the same storm and seed with and without it, frames with collisions and
     // the mean change of the branch tips (the vertex of each branch farthest from its base).

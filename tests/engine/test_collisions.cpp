@@ -9,6 +9,7 @@
 #include <cmath>
 #include <fstream>
 #include <limits>
+#include <random>
 #include <vector>
 
 #include <glm/geometric.hpp>
@@ -238,6 +239,92 @@ WindClipSettings collision_clip(WindSettings wind) {
     s.seed = 3;
     s.collisions.enabled = true;
     return s;
+}
+
+// The broad phase (capsules per stretch, edges traced only over their parts near another
+// branch) must find exactly what tracing every edge whole finds: on storm frames of a dense tree,
+// with and without leaves and pairs crossing at rest, on 2 threads against 1. It must also leave
+// most edges untraced, or it is not a broad phase.
+TEST(Collisions, TheBroadPhaseFindsExactlyWhatTracingEveryEdgeFinds) {
+    Result<TreeParameters> parameters = preset_parameters("birch");
+    ASSERT_TRUE(parameters);
+    GenerateOptions generate;
+    generate.detail = 0.25f;  // with leaves
+    Result<TreeModel> tree = generate_tree(*parameters, generate);
+    ASSERT_TRUE(tree);
+    WindClipSettings clip = collision_clip(WindSettings::storm());
+    clip.duration_seconds = 0.4;
+    clip.collisions.enabled = false;
+    Result<BakedClip> baked = bake_wind_clip(*tree, clip);
+    ASSERT_TRUE(baked) << baked.error().message;
+    const std::size_t floats = 3 * baked->vertex_count;
+    // The storm's frames, and the rest pose with every vertex jittered by up to 4 mm and 15 mm
+    // (no deformation could make: the capsules must hold whatever the positions are).
+    std::vector<std::vector<float>> frames;
+    for (std::uint64_t f = 0; f < baked->frame_count; ++f)
+        frames.emplace_back(
+            baked->positions.begin() + static_cast<std::ptrdiff_t>(f * floats),
+            baked->positions.begin() + static_cast<std::ptrdiff_t>((f + 1) * floats));
+    std::mt19937 random(7);
+    for (const float jitter : {0.004f, 0.015f}) {
+        std::uniform_real_distribution<float> offset(-jitter, jitter);
+        std::vector<float> shaken = flat_positions(tree->mesh);
+        for (float& x : shaken)
+            x += offset(random);
+        frames.push_back(std::move(shaken));
+    }
+    for (const bool leaves : {false, true})
+        for (const bool ignore_rest : {false, true}) {
+            CollisionOptions broad, whole;
+            broad.include_leaves = whole.include_leaves = leaves;
+            broad.ignore_rest_pairs = whole.ignore_rest_pairs = ignore_rest;
+            broad.threads = 2;
+            whole.threads = 1;
+            whole.broad_phase = false;
+            Result<CollisionDetector> a = CollisionDetector::create(*tree, broad);
+            Result<CollisionDetector> b = CollisionDetector::create(*tree, whole);
+            ASSERT_TRUE(a && b);
+            ASSERT_GT(a->stretch_count(), 0u);
+            EXPECT_EQ(b->stretch_count(), 0u);
+            ASSERT_EQ(a->rest_contacts().size(), b->rest_contacts().size());
+            std::uint64_t contacts = 0;
+            FrameCollisions x, y;
+            for (std::size_t f = 0; f < frames.size(); ++f) {
+                const std::span<const float> positions(frames[f]);
+                ASSERT_TRUE(a->check(positions, x));
+                ASSERT_TRUE(b->check(positions, y));
+                const std::string where = "frame " + std::to_string(f) +
+                                          (leaves ? ", leaves" : "") +
+                                          (ignore_rest ? ", rest pairs left out" : "");
+                EXPECT_EQ(x.rays, y.rays) << where;
+                EXPECT_EQ(y.traced, y.rays) << where;
+                EXPECT_LT(2 * x.traced, x.rays) << where;
+                EXPECT_EQ(x.crossings, y.crossings) << where;
+                EXPECT_EQ(x.truncated, y.truncated) << where;
+                ASSERT_EQ(x.contacts.size(), y.contacts.size()) << where;
+                contacts += x.contacts.size();
+                for (std::size_t i = 0; i < x.contacts.size(); ++i) {
+                    const BranchContact &c = x.contacts[i], &d = y.contacts[i];
+                    EXPECT_EQ(c.branch_a, d.branch_a) << where;
+                    EXPECT_EQ(c.branch_b, d.branch_b) << where;
+                    EXPECT_EQ(c.point, d.point) << where;  // bit for bit
+                    EXPECT_EQ(c.depth, d.depth) << where;
+                    EXPECT_EQ(c.normal, d.normal) << where;
+                    EXPECT_EQ(c.crossings, d.crossings) << where;
+                    EXPECT_EQ(c.vertex_a, d.vertex_a) << where;
+                    EXPECT_EQ(c.vertex_b, d.vertex_b) << where;
+                    for (int k = 0; k < 3; ++k) {
+                        EXPECT_EQ(c.on_a.vertices[k], d.on_a.vertices[k]) << where;
+                        EXPECT_EQ(c.on_a.weights[k], d.on_a.weights[k]) << where;
+                        EXPECT_EQ(c.on_b.vertices[k], d.on_b.vertices[k]) << where;
+                        EXPECT_EQ(c.on_b.weights[k], d.on_b.weights[k]) << where;
+                    }
+                }
+            }
+            // The storm does make contacts to compare (the rest pairs alone, when kept).
+            EXPECT_GT(contacts, 0u)
+                << (leaves ? "leaves" : "bark") << (ignore_rest ? ", ignore" : "");
+        }
 }
 
 TEST(Collisions, AStormOnBirchCollidesAndABreezeDoesNot) {

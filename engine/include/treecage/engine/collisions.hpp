@@ -3,11 +3,13 @@
 // branches cross? An Embree scene over the deformed triangles (dynamic, refit per frame, each
 // triangle tagged with its branch) is probed with one ray along every mesh edge (origin at one
 // end, tfar the edge's length); a crossing is an edge of one branch passing through the surface
-// of another. Contacts a tree has by design are not collisions: a branch meeting its parent at
-// the junction, leaves touching their own twig (they carry the twig's branch id). Per frame the
-// crossings are reduced to one contact per branch pair; a CollisionReport gathers a clip's frames
-// and writes the JSON report (docs/collisions.md). Optionally the contacts are fed back into the
-// spring simulation as repulsion forces on the cage vertices (CollisionResponse).
+// of another. A broad phase (capsules round stretches of each branch, per frame) leaves out the
+// edges, and the parts of edges, that no other branch's surface comes near; the result is the
+// same as tracing them all. Contacts a tree has by design are not collisions: a branch meeting its
+// parent at the junction, leaves touching their own twig (they carry the twig's branch id). Per
+// frame the crossings are reduced to one contact per branch pair; a CollisionReport gathers a
+// clip's frames and writes the JSON report (docs/collisions.md). Optionally the contacts are fed
+// back into the spring simulation as repulsion forces on the cage vertices (CollisionResponse).
 
 #include <cstddef>
 #include <cstdint>
@@ -44,6 +46,12 @@ struct CollisionOptions {
     /// out. Generated trees have a few (a drooping limb's twig through the trunk).
     bool ignore_rest_pairs = false;
     SceneUpdate update = SceneUpdate::refit;
+    /// Broad phase: each frame, every stretch of a branch (a run of its triangles along its
+    /// axis) is bounded by a capsule, and an edge is traced only over the part of it that lies
+    /// inside the capsule of another branch's stretch it may collide with (not its own branch,
+    /// not a pair crossing at rest, not inside a parent–child junction zone). The result is the
+    /// same, bit for bit, as tracing every edge whole (false: do that, for comparison).
+    bool broad_phase = true;
     /// Threads for tracing and for Embree's builds; 0 = all available.
     int threads = 0;
     /// Crossings one frame may record (preallocated); more are counted but not kept, and the
@@ -82,7 +90,8 @@ struct BranchContact {
 /// One frame's result. Reuse one object across frames: its storage is kept.
 struct FrameCollisions {
     std::vector<BranchContact> contacts;  ///< sorted by (branch_a, branch_b)
-    std::uint64_t rays = 0;               ///< edges traced
+    std::uint64_t rays = 0;               ///< edges checked (every edge of the scene)
+    std::uint64_t traced = 0;             ///< of them, traced (those the broad phase kept)
     std::uint64_t crossings = 0;          ///< crossings found (including any not kept)
     bool truncated = false;               ///< more crossings than CollisionOptions::max_crossings
 };
@@ -108,10 +117,18 @@ public:
     /// on the thread count.
     Status check(std::span<const float> positions, FrameCollisions& out);
 
-    /// For the benchmark: updates the scene like check() and traces the same edge rays with a
-    /// bare rtcIntersect1 (no filter, no bookkeeping: the closest hit of any triangle). Returns
-    /// the rays that hit something. Errors as check().
-    Result<std::uint64_t> trace_bare(std::span<const float> positions);
+    /// Which rays trace_bare() traces.
+    enum class BareRays : std::uint8_t {
+        all_edges = 0,   ///< every edge, whole (what check() traces without the broad phase)
+        last_check = 1,  ///< the rays the last check() traced (its broad phase's edges and spans)
+    };
+
+    /// For the benchmark: updates the scene like check() and traces edge rays with a bare
+    /// rtcIntersect1 (no filter, no bookkeeping: the closest hit of any triangle). With
+    /// BareRays::last_check, `positions` should be the last check()'s, so that the rays are
+    /// the same. Returns the rays that hit something. Errors as check().
+    Result<std::uint64_t> trace_bare(std::span<const float> positions,
+                                     BareRays rays = BareRays::all_edges);
 
     /// Scene update only (the part of check() before tracing), for the benchmark.
     Status update_scene(std::span<const float> positions);
@@ -120,7 +137,8 @@ public:
     std::span<const BranchContact> rest_contacts() const;
 
     std::size_t triangle_count() const;  ///< triangles in the scene
-    std::size_t ray_count() const;       ///< edges traced per frame
+    std::size_t ray_count() const;       ///< edges checked per frame
+    std::size_t stretch_count() const;   ///< capsules of the broad phase (0 without it)
     std::size_t branch_count() const;
     const CollisionOptions& options() const;
 
