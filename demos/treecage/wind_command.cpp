@@ -166,7 +166,7 @@ void add_wind_command(CLI::App& app, std::vector<Command>& commands) {
         ->add_option("--collision-passes", arguments->collision_passes,
                      "With --collision-response: contact projection passes per frame (0 = forces "
                      "only)")
-        ->check(CLI::Range(0, 64))
+        ->check(CLI::Range(0, CollisionSettings::max_iterations))
         ->capture_default_str();
     command->add_flag("--collision-leaves", arguments->collision_leaves,
                       "Count leaves in the collision check");

@@ -376,9 +376,9 @@ Result<BakedClip> bake_wind_clip(const TreeModel& model, const WindClipSettings&
     std::vector<float> force(check.response ? timeline->controls().size() : 0);
     // The response's look-ahead: the last frame's positions and the extrapolated mesh.
     std::vector<float> previous(check.response ? floats : 0), predicted(previous.size());
-    if (check.iterations < 0 || check.iterations > 64)
-        return error(where, ".collisions.iterations = ", check.iterations,
-                     " is out of range [0, 64]");
+    if (check.iterations < 0 || check.iterations > CollisionSettings::max_iterations)
+        return error(where, ".collisions.iterations = ", check.iterations, " is out of range [0, ",
+                     CollisionSettings::max_iterations, "]");
     if (!std::isfinite(check.separation_margin) || check.separation_margin < 0.0f ||
         check.separation_margin > 1.0f)
         return error(where, ".collisions.separation_margin = ", check.separation_margin,

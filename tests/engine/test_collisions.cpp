@@ -386,6 +386,8 @@ TEST(Collisions, TheResponseRemovesMostContactsOfAStorm) {
                 contacts(without), contacts(with), without.worst_pairs().size(),
                 with.worst_pairs().size());
     ASSERT_GE(without.frames_with_collisions(), 5u);
+    // The goal on this coarse tree too (with 16 passes it was 15 → 5 frames).
+    EXPECT_LE(10 * with.frames_with_collisions(), without.frames_with_collisions());
     EXPECT_LE(5 * contacts(with), contacts(without));
     EXPECT_LT(change, 0.05 * motion);
 }
@@ -640,7 +642,7 @@ TEST(Collisions, BadInputIsAnErrorOrAnEmptyReport) {
     clip.collisions.strength = std::numeric_limits<float>::infinity();
     EXPECT_FALSE(bake_wind_clip(model, clip));
     clip.collisions.strength = 4.0f;
-    clip.collisions.iterations = 65;
+    clip.collisions.iterations = CollisionSettings::max_iterations + 1;
     baked = bake_wind_clip(model, clip);
     ASSERT_FALSE(baked);
     EXPECT_NE(baked.error().message.find("iterations"), std::string::npos);

@@ -165,8 +165,10 @@ struct CollisionSettings {
     /// carry its two vertices apart (CollisionResponse::project: the smallest change of the
     /// controls, weighted by inverse mass, that separates them along the contact normal by
     /// depth + separation_margin, and that stops their approach), the frame is deformed and
-    /// checked again, up to this many times. 0 = forces only. [0, 64]
-    int iterations = 16;
+    /// checked again, up to this many times (a pass that leaves no contact ends it early).
+    /// 0 = forces only. [0, max_iterations]
+    int iterations = 64;
+    static constexpr int max_iterations = 256;
     /// Extra distance a projection separates a pair by, beyond its measured depth [m], ≥ 0.
     float separation_margin = 0.01f;
 };
