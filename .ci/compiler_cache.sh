@@ -8,10 +8,14 @@
 # clone relative in what ccache hashes, and CCACHE_NOHASHDIR leaves the build directory out of
 # it, so another clone's objects are hits too (a compile flag that holds an absolute path, such
 # as a test's data directory, still differs, and that object is compiled again).
+# Only with a cache directory it can write (a user without a home compiles without it).
 launcher=()
 if [ "${TREECAGE_CCACHE:-1}" != 0 ] && command -v ccache >/dev/null 2>&1; then
-    export CCACHE_MAXSIZE=${CCACHE_MAXSIZE:-12G}
-    export CCACHE_BASEDIR=${CCACHE_BASEDIR:-$root}
-    export CCACHE_NOHASHDIR=${CCACHE_NOHASHDIR:-true}
-    launcher=(-DCMAKE_C_COMPILER_LAUNCHER=ccache -DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
+    cache_dir=$(ccache --get-config cache_dir 2>/dev/null || true)
+    if [ -n "$cache_dir" ] && mkdir -p "$cache_dir" 2>/dev/null && [ -w "$cache_dir" ]; then
+        export CCACHE_MAXSIZE=${CCACHE_MAXSIZE:-12G}
+        export CCACHE_BASEDIR=${CCACHE_BASEDIR:-$root}
+        export CCACHE_NOHASHDIR=${CCACHE_NOHASHDIR:-true}
+        launcher=(-DCMAKE_C_COMPILER_LAUNCHER=ccache -DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
+    fi
 fi
