@@ -60,10 +60,13 @@ void mean_value_coordinates_exact(std::span<const Real> points, const detail::Mv
 constexpr float triangle_accuracy_target = 2e-5f;
 constexpr float point_accuracy_target = 2e-3f;
 
+/// Zero-filled, 64-byte aligned floats (the kernel's scratch must start zeroed).
 struct AlignedFloats {
     explicit AlignedFloats(std::size_t count)
         : data(static_cast<float*>(
-              ::operator new[](count * sizeof(float) + 64, std::align_val_t(64)))) {}
+              ::operator new[](count * sizeof(float) + 64, std::align_val_t(64)))) {
+        std::memset(data, 0, count * sizeof(float));
+    }
     ~AlignedFloats() { ::operator delete[](data, std::align_val_t(64)); }
     AlignedFloats(const AlignedFloats&) = delete;
     AlignedFloats& operator=(const AlignedFloats&) = delete;

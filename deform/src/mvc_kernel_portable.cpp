@@ -45,6 +45,7 @@ struct Portable {
         return v;
 #endif
     }
+    static constexpr M lane_bit = {1, 2, 4, 8};  ///< lane l: 1 << l
     static constexpr int dwidth = 2;
     using D = double __attribute__((vector_size(16)));
     static D sqrt(D v) {
@@ -55,6 +56,28 @@ struct Portable {
             v[j] = std::sqrt(v[j]);
         return v;
 #endif
+    }
+    /// v with lanes 2h, 2h + 1 replaced by d rounded to float (h = 0 or 1).
+    static V insert_floats(V v, D d, int h) {
+        for (int j = 0; j < dwidth; ++j)
+            v[2 * h + j] = static_cast<float>(d[j]);
+        return v;
+    }
+    /// The 4 columns of 2 records of 4 doubles, each column 2 doubles (two 2×2 transposes).
+    static void columns(const double* const* records, D (&out)[4]) {
+        for (int half = 0; half < 2; ++half) {
+            D r0, r1;
+            std::memcpy(&r0, records[0] + 2 * half, sizeof r0);
+            std::memcpy(&r1, records[1] + 2 * half, sizeof r1);
+            out[2 * half] = D{r0[0], r1[0]};
+            out[2 * half + 1] = D{r0[1], r1[1]};
+        }
+    }
+    /// The inverse of columns: lane j of the 4 columns into records[j].
+    static void store_records(const D (&columns)[4], double* const* records) {
+        for (int j = 0; j < 2; ++j)
+            for (int c = 0; c < 4; ++c)
+                records[j][c] = columns[c][j];
     }
     static D atan2(D y, D x) {
 #if defined(TREECAGE_MVC_VECTOR_ATAN2)

@@ -10,11 +10,20 @@
 // Points: uniform in the cage's bounding box ("in box": mostly inside, as a branch's mesh fills
 // its cage) and in the box grown by half its size on every side ("around": mostly outside, as
 // the crown is for the trunk's cage).
+//
+// The float kernel's one-thread rate is also given per second of the thread's CPU time, which
+// leaves out the time the thread waits for a core on a loaded machine.
+//
+// Options: --smoke (tiny size, one run), --cage box|box-s4|sphere and --points in|around (only
+// that case), --float-only (skip the double path and the scalar reference), --help.
 
 #include <omp.h>
 
 #include <cmath>
 #include <cstdio>
+#include <cstring>
+#include <ctime>
+#include <functional>
 #include <numbers>
 #include <random>
 #include <string>
@@ -182,27 +191,73 @@ void reference_mean_value_coordinates(const std::vector<double>& points, const C
     }
 }
 
-struct Row {
-    std::string label;
-    double rate;
-};
+/// Median CPU time in seconds of the calling thread over `repeats` calls of `body` (after one
+/// warm-up call). For one-thread runs it leaves out the time the thread waits for a core, so on
+/// a loaded shared machine it is steadier than the wall time (which it never exceeds).
+double median_thread_cpu_seconds(int repeats, const std::function<void()>& body) {
+    auto now = [] {
+        timespec t{};
+        clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+        return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+    };
+    body();
+    std::vector<double> times;
+    for (int r = 0; r < repeats; ++r) {
+        const double start = now();
+        body();
+        times.push_back(now() - start);
+    }
+    return treecage::bench::median(times);
+}
+
+/// The value after `flag` in argv ("" when absent).
+std::string option(int argc, char** argv, const char* flag) {
+    for (int i = 1; i + 1 < argc; ++i)
+        if (std::strcmp(argv[i], flag) == 0) return argv[i + 1];
+    return "";
+}
+
+bool has_flag(int argc, char** argv, const char* flag) {
+    for (int i = 1; i < argc; ++i)
+        if (std::strcmp(argv[i], flag) == 0) return true;
+    return false;
+}
 
 }  // namespace
 
 int main(int argc, char** argv) {
     using namespace treecage;
+    if (has_flag(argc, argv, "--help")) {
+        std::printf(
+            "usage: bench_mvc [--smoke] [--cage box|box-s4|sphere] [--points in|around] "
+            "[--float-only]\n");
+        return 0;
+    }
     const bool smoke = bench::smoke_mode(argc, argv);
+    const std::string only_cage = option(argc, argv, "--cage");
+    const std::string only_points = option(argc, argv, "--points");
+    const bool float_only = has_flag(argc, argv, "--float-only");
+    if (!(only_cage.empty() || only_cage == "box" || only_cage == "box-s4" ||
+          only_cage == "sphere") ||
+        !(only_points.empty() || only_points == "in" || only_points == "around")) {
+        std::fprintf(stderr, "bench_mvc: unknown --cage or --points value (see --help)\n");
+        return 2;
+    }
     const int repeats = smoke ? 1 : 5;
     const int all_threads = omp_get_max_threads();
     // Enough points for ~1e7 point·faces per run, weights up to ~40 MB.
     const double point_faces = smoke ? 2e4 : 1.6e7;
 
     std::printf("mean value coordinates: point·faces per second, median of %d runs\n", repeats);
-    std::printf("goal: %.3g point·faces/s per core in float; %d threads available\n\n",
-                goal_per_core, all_threads);
+    std::printf("goal: %.3g point·faces/s per core in float; %d threads available; load %s\n\n",
+                goal_per_core, all_threads, bench::load_average().c_str());
 
     std::vector<double> float_one_thread_in_box;
-    for (const Cage& cage : {subdivided_box(1), subdivided_box(4), sphere()}) {
+    const char* cage_keys[] = {"box", "box-s4", "sphere"};
+    const Cage cages[] = {subdivided_box(1), subdivided_box(4), sphere()};
+    for (int which = 0; which < 3; ++which) {
+        const Cage& cage = cages[which];
+        if (!only_cage.empty() && only_cage != cage_keys[which]) continue;
         const std::size_t faces = cage.triangle_count();
         const std::vector<float> vertices(cage.vertices.begin(), cage.vertices.end());
         const Status valid =
@@ -213,6 +268,7 @@ int main(int argc, char** argv) {
         }
         for (double margin : {0.0, 0.5}) {
             const char* where = margin == 0.0 ? "in box" : "around";
+            if (!only_points.empty() && only_points != (margin == 0.0 ? "in" : "around")) continue;
             const auto count = static_cast<std::size_t>(point_faces / static_cast<double>(faces));
             const std::vector<double> points = random_points(cage, count, margin);
             const std::vector<float> points_float(points.begin(), points.end());
@@ -238,6 +294,11 @@ int main(int argc, char** argv) {
                        });
             };
             const double float_one = run_float(1);
+            const double float_one_cpu =
+                work / median_thread_cpu_seconds(repeats, [&] {
+                    (void)mean_value_coordinates_with_stats(points_float, vertices, cage.triangles,
+                                                            weights, 1);
+                });
             const double float_all = run_float(0);
             const MvcStats float_stats = stats;
             MvcStats portable_stats;
@@ -246,12 +307,12 @@ int main(int argc, char** argv) {
                                                 points_float, vertices, cage.triangles, weights, 1,
                                                 MvcInstructionSet::portable);
                                         });
-            const double double_one = run_double(1);
-            const double double_all = run_double(0);
-            const double reference =
-                work / bench::median_seconds(repeats, [&] {
-                    reference_mean_value_coordinates(points, cage, weights_double);
-                });
+            const double double_one = float_only ? 0.0 : run_double(1);
+            const double double_all = float_only ? 0.0 : run_double(0);
+            const double reference = float_only ? 0.0 : work / bench::median_seconds(repeats, [&] {
+                                                            reference_mean_value_coordinates(
+                                                                points, cage, weights_double);
+                                                        });
             if (margin == 0.0) float_one_thread_in_box.push_back(float_one);
 
             const std::string isa = float_stats.instruction_set;
@@ -259,13 +320,18 @@ int main(int argc, char** argv) {
             bench::report("  float " + isa + ", " + std::to_string(all_threads) + " threads",
                           float_all, "pf/s");
             bench::report("  float sse2 (portable), 1 thread", portable_one, "pf/s");
-            bench::report("  double, 1 thread", double_one, "pf/s");
-            bench::report("  double, " + std::to_string(all_threads) + " threads", double_all,
-                          "pf/s");
-            bench::report("  scalar double reference, 1 thread", reference, "pf/s");
             bench::report("  float 1 thread / goal 7.5e7", float_one / goal_per_core, "x");
-            bench::report("  float 1 thread / scalar reference", float_one / reference, "x");
-            bench::report("  double 1 thread / scalar reference", double_one / reference, "x");
+            bench::report("  float " + isa + ", 1 thread, per CPU second", float_one_cpu, "pf/s");
+            bench::report("  float 1 thread per CPU second / goal", float_one_cpu / goal_per_core,
+                          "x");
+            if (!float_only) {
+                bench::report("  double, 1 thread", double_one, "pf/s");
+                bench::report("  double, " + std::to_string(all_threads) + " threads", double_all,
+                              "pf/s");
+                bench::report("  scalar double reference, 1 thread", reference, "pf/s");
+                bench::report("  float 1 thread / scalar reference", float_one / reference, "x");
+                bench::report("  double 1 thread / scalar reference", double_one / reference, "x");
+            }
             bench::report("  points recomputed in double",
                           100.0 * static_cast<double>(float_stats.points_recomputed) /
                               static_cast<double>(count),
@@ -277,9 +343,12 @@ int main(int argc, char** argv) {
             std::printf("\n");
         }
     }
-    double worst = 1e300;
-    for (double rate : float_one_thread_in_box)
-        worst = std::min(worst, rate);
-    bench::report("lowest float 1-thread rate (in box) / goal", worst / goal_per_core, "x");
+    if (!float_one_thread_in_box.empty()) {
+        double worst = 1e300;
+        for (double rate : float_one_thread_in_box)
+            worst = std::min(worst, rate);
+        bench::report("lowest float 1-thread rate (in box) / goal", worst / goal_per_core, "x");
+    }
+    std::printf("load %s\n", bench::load_average().c_str());
     return 0;
 }

@@ -798,6 +798,61 @@ TEST(MeanValueCoordinates, EdgeOnTrianglesInDouble) {
     }
 }
 
+/// A point's float weights do not depend on the points it shares a block of SIMD lanes with:
+/// the double pass computes each (edge, lane) term once for all the triangles that need it and
+/// the triangles of a block several lanes at a time, and none of that may leak between lanes.
+/// The same points in reverse and shuffled order, and some alone, give the same bits.
+TEST(MeanValueCoordinates, WeightsDoNotDependOnNeighbouringPoints) {
+    for (const NamedCage& c : test_cages()) {
+        SCOPED_TRACE(c.name);
+        std::vector<double> generated = random_points(c.cage, 600, 0.5, 21);
+        const std::vector<double> edge_on = edge_on_points(c.cage, 403, 22);
+        generated.insert(generated.end(), edge_on.begin(), edge_on.end());
+        const std::vector<float> points(generated.begin(), generated.end());
+        const std::size_t n = c.cage.vertex_count(), count = points.size() / 3;
+        std::vector<std::size_t> order(count);
+        for (std::size_t p = 0; p < count; ++p)
+            order[p] = p;
+        std::mt19937 rng(23);
+        std::shuffle(order.begin(), order.end(), rng);
+        std::vector<float> shuffled(points.size());
+        for (std::size_t p = 0; p < count; ++p)
+            for (int k = 0; k < 3; ++k)
+                shuffled[3 * p + k] = points[3 * order[p] + k];
+        std::vector<float> reversed(points.size());
+        for (std::size_t p = 0; p < count; ++p)
+            for (int k = 0; k < 3; ++k)
+                reversed[3 * p + k] = points[3 * (count - 1 - p) + k];
+        const std::vector<float> vertices = c.cage.vertices_float();
+        for (MvcInstructionSet isa : {MvcInstructionSet::best, MvcInstructionSet::portable}) {
+            std::vector<float> w(count * n), w_shuffled(w.size()), w_reversed(w.size());
+            const MvcStats stats =
+                mean_value_coordinates_with_stats(points, vertices, c.cage.triangles, w, 1, isa);
+            SCOPED_TRACE(stats.instruction_set);
+            // The double pass runs, for several lanes of most blocks.
+            EXPECT_GE(stats.triangles_in_double, count);
+            (void)mean_value_coordinates_with_stats(shuffled, vertices, c.cage.triangles,
+                                                    w_shuffled, 1, isa);
+            (void)mean_value_coordinates_with_stats(reversed, vertices, c.cage.triangles,
+                                                    w_reversed, 1, isa);
+            std::size_t differing = 0;
+            for (std::size_t p = 0; p < count; ++p) {
+                differing +=
+                    std::memcmp(&w[order[p] * n], &w_shuffled[p * n], n * sizeof(float)) != 0;
+                differing += std::memcmp(&w[(count - 1 - p) * n], &w_reversed[p * n],
+                                         n * sizeof(float)) != 0;
+            }
+            for (std::size_t p = 0; p < count; p += 10) {
+                std::vector<float> alone(n);
+                (void)mean_value_coordinates_with_stats(std::span<const float>(&points[3 * p], 3),
+                                                        vertices, c.cage.triangles, alone, 1, isa);
+                differing += std::memcmp(&w[p * n], alone.data(), n * sizeof(float)) != 0;
+            }
+            EXPECT_EQ(differing, 0u);
+        }
+    }
+}
+
 /// The portable (SSE2) and the best (AVX2+FMA) float kernels agree to their accuracy.
 TEST(MeanValueCoordinates, InstructionSetsAgree) {
     for (const NamedCage& c : test_cages()) {

@@ -22,10 +22,9 @@ struct MvcKernelCage {
     /// (±1), the three corner vertex indices and the three edge indices as float bit patterns.
     const float* triangles = nullptr;
     /// The same cage in double (same units), for the (point, triangle) pairs that float cannot
-    /// resolve: #T×36 per triangle, for each of its three edges i (opposite corner i, walked in
-    /// the triangle's own direction j→k, i.e. the stored edge with its sign applied) P = pⱼ×pₖ
-    /// (3), E = pₖ−pⱼ (3), S = pⱼ+pₖ (3), pⱼ·pₖ; then N (3) and p₀ (3). One contiguous row per
-    /// triangle, so that a batch of pairs reads one row each.
+    /// resolve. #E×12 per edge j→k: P = pⱼ×pₖ (3), pⱼ·pₖ, E = pₖ−pⱼ (3), 0, S = pⱼ+pₖ (3), 0.
+    const double* edges_double = nullptr;
+    /// #T×12 per triangle: N (3), 0, p₀ (3), 0, the three edge signs (±1), 0.
     const double* triangles_double = nullptr;
     /// A triangle whose float contribution to a point may be off by more than this (estimated
     /// from the rounding of each term, relative to the point's total weight) is computed in
@@ -38,14 +37,15 @@ struct MvcKernelCage {
 
 inline constexpr int mvc_edge_stride = 12;
 inline constexpr int mvc_triangle_stride = 16;
-inline constexpr int mvc_triangle_double_stride = 36;
+inline constexpr int mvc_edge_double_stride = 12;
+inline constexpr int mvc_triangle_double_stride = 12;
 
 struct MvcCage;
 
 /// The arrays an MvcKernelCage points into, and the cage itself.
 struct MvcKernelTables {
     std::vector<float> vertices, edges, triangles;
-    std::vector<double> triangles_double;
+    std::vector<double> edges_double, triangles_double;
     MvcKernelCage cage;
 };
 
@@ -55,7 +55,9 @@ void build_mvc_kernel_tables(const MvcCage& cage, float triangle_accuracy_target
 
 /// Computes W points' weights. points: 3×W floats (W x's, then W y's, then W z's), in kernel
 /// units. rows: `valid` rows of #C floats (stride #C) receive the normalised weights of the first
-/// `valid` lanes. scratch: kernel_scratch_floats(cage) floats, 64-byte aligned. Returns a bit per
+/// `valid` lanes. scratch: mvc_kernel_scratch_floats(cage, width) floats, 64-byte aligned,
+/// zero-filled before the first call and then passed unchanged to the next calls (the kernel
+/// leaves its lane masks zero for them). Returns a bit per
 /// lane (of the first `valid`) whose weights must be recomputed by the exact path: on or within
 /// tolerance of a triangle's plane, or where float rounding could exceed the accuracy target.
 /// triangles_in_double is incremented by the number of (point, triangle) pairs computed in double
@@ -70,10 +72,13 @@ struct MvcKernelChoice {
     const char* name;  ///< instruction set, for reports
 };
 
-/// Floats of scratch a kernel of `width` lanes needs for this cage.
+/// Floats of scratch a kernel of `width` lanes needs for this cage: per lane, the float pass's
+/// #C + 8·#E + 5·#T floats, then the double pass's 4·#E + 8 doubles and #E + 1 entries; then #E
+/// lane masks.
 inline std::uint64_t mvc_kernel_scratch_floats(const MvcKernelCage& cage, int width) {
     return static_cast<std::uint64_t>(width) *
-           (cage.vertex_count + 8u * cage.edge_count + 5u * cage.triangle_count);
+               (cage.vertex_count + 17u * cage.edge_count + 5u * cage.triangle_count + 17u) +
+           cage.edge_count;
 }
 
 MvcKernelChoice mvc_kernel_portable();  ///< SSE2 on x86-64, plain vector code elsewhere

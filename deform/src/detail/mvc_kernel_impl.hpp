@@ -12,8 +12,14 @@
 // direction times θₑ, plus θₑ's own), so |δwᵢ| ≲ ε |Cᵢ| Σ r / |D|; summed over the face's
 // corners and over faces it bounds the error of the weights, and is compared with Σ w.
 // The (point, triangle) pairs whose estimate is too large for float are collected per block and
-// computed in double, Isa::dwidth pairs per instruction (one pair per lane: each lane's result
-// depends only on its own pair), with the same formula and Isa::atan2.
+// computed in double (double_pass), with the same formula and Isa::atan2, in two steps: the
+// (edge, lane) terms Cₑ and ½θₑ/|Cₑ| that these pairs need, each once (an edge serves both its
+// triangles), Isa::dwidth of them per instruction; then each pending triangle for its lanes,
+// Isa::dwidth lanes per instruction. Every SIMD lane's result depends only on its own inputs,
+// so results do not depend on the batching, on the other points of the block or on the thread
+// count. The operations are those of the per-pair code this replaced, but for one division by
+// the determinant per pair instead of three (a last-bit change in double that the rounding to
+// float hides: the same float weights, bit for bit, on 1.8M checked points).
 
 #include <cstdint>
 #include <cstring>
@@ -73,84 +79,206 @@ struct MvcKernel {
         theta_over_y = theta * safe_hi * inverse;
     }
 
-    /// dwidth (point, triangle) pairs' unnormalised weights in double, one pair per lane: the
-    /// formula of mvc_exact.cpp's general case, with the operations (and so the rounding) of the
-    /// scalar per-pair code this replaced; only atan2 is the vector one (Isa::atan2). x, y, z: the
-    /// pairs' points; rows: their triangles' rows of cage.triangles_double. weights[i]: the weight
-    /// of the triangle's corner i.
-    static void triangle_weights_double(const double* const (&rows)[dwidth], D x, D y, D z,
-                                        D (&weights)[3]) {
-        auto column = [&](int k) {
-            D v;
-            for (int j = 0; j < dwidth; ++j)
-                v[j] = rows[j][k];
-            return v;
-        };
-        const D zero{}, half_unit = D{} + 0.5, one = D{} + 1.0;
-        const D xx = x * x + y * y + z * z;
-        // Three passes over the edges rather than one, so that the square roots, the atan2
-        // calls and the divisions of the three edges overlap (same operations, same results).
-        D cx[3], cy[3], cz[3], sine[3], cosine[3], theta[3], mx{}, my{}, mz{};
-        for (int i = 0; i < 3; ++i) {
-            const int o = 10 * i;
-            const D ex = column(o + 3), ey = column(o + 4), ez = column(o + 5);
-            cx[i] = column(o) - (y * ez - z * ey);
-            cy[i] = column(o + 1) - (z * ex - x * ez);
-            cz[i] = column(o + 2) - (x * ey - y * ex);
-            sine[i] = Isa::sqrt(cx[i] * cx[i] + cy[i] * cy[i] + cz[i] * cz[i]);
-            cosine[i] =
-                (column(o + 9) + xx) - (x * column(o + 6) + y * column(o + 7) + z * column(o + 8));
+    /// For each lane mask of up to 8 lanes, its lanes in increasing order (then zeros), so that
+    /// a mask's (item, lane) entries are written without a branch per lane.
+    struct LaneLists {
+        std::uint32_t lanes[256][8] = {};
+        constexpr LaneLists() {
+            for (int mask = 0; mask < 256; ++mask) {
+                int count = 0;
+                for (int l = 0; l < 8; ++l)
+                    if (mask >> l & 1) lanes[mask][count++] = static_cast<std::uint32_t>(l);
+            }
         }
-        for (int i = 0; i < 3; ++i)
-            theta[i] = Isa::atan2(sine[i], cosine[i]);
-        for (int i = 0; i < 3; ++i) {
-            // sine == 0: x on the edge's line, outside the edge; θ = 0 and the term vanishes.
-            // (On the edge, x is within tolerance of a plane and goes to the exact path.)
-            const auto positive = sine[i] > zero;
-            const D half = positive ? half_unit * theta[i] / (positive ? sine[i] : one) : zero;
-            mx += half * cx[i];
-            my += half * cy[i];
-            mz += half * cz[i];
-        }
-        const D det = column(30) * (column(33) - x) + column(31) * (column(34) - y) +
-                      column(32) * (column(35) - z);
-        const auto nonzero = det != zero;
-        const D safe_det = nonzero ? det : one;
-        for (int i = 0; i < 3; ++i)
-            weights[i] = nonzero ? (cx[i] * mx + cy[i] * my + cz[i] * mz) / safe_det : zero;
+    };
+    static constexpr LaneLists lane_lists{};
+
+    /// Appends the entries item << 4 | lane for the lanes of `mask`; returns the new count.
+    /// Writes width entries whatever the mask (room for them is reserved).
+    static int append(std::uint32_t* entries, int count, std::uint32_t item, std::uint32_t mask) {
+        M lanes;  // width 32-bit lanes
+        static_assert(sizeof lanes == width * sizeof(std::uint32_t));
+        std::memcpy(&lanes, lane_lists.lanes[mask], sizeof lanes);
+        lanes |= static_cast<std::int32_t>(item << 4);
+        std::memcpy(entries + count, &lanes, sizeof lanes);
+        return count + __builtin_popcount(mask);
     }
 
-    /// The pairs collected so far: their triangle and lane; computed and added, in order, when
-    /// dwidth of them are collected, and the rest at the end (padded with the last pair).
-    struct DoubleBatch {
-        std::uint32_t triangle[dwidth];
-        int lane[dwidth];
-        int count = 0;
+    /// The double pass's working memory, inside the block's scratch (see double_scratch).
+    struct DoubleScratch {
+        double* point;        ///< width records of 4: x, y, z, x·x of each lane, in double
+        double* point_lanes;  ///< the same as 4 rows of width lanes
+        /// #E×4×width: Cₑ = P − x×E (3 rows) and ½θₑ/|Cₑ| (1 row) of edge e (in its stored
+        /// direction) in lane l at [(4e + row)·width + l], for the (edge, lane) pairs that some
+        /// pending triangle needs (other lanes hold stale values, never used).
+        double* edge;
+        std::uint32_t* edge_lanes;  ///< #E: lanes whose edge terms are still to be listed
+        /// width·#E + width entries: edge << 4 | lane.
+        std::uint32_t* entries;
     };
 
-    /// Computes the batch's pairs (padding the unused lanes with its last pair) and adds their
-    /// weights to the accumulators of their lanes, in the order they were collected.
-    static void flush(const MvcKernelCage& cage, DoubleBatch& batch, V x, V y, V z,
-                      V* accumulated) {
-        const double* rows[dwidth];
-        D px, py, pz;
-        for (int j = 0; j < dwidth; ++j) {
-            const int k = j < batch.count ? j : batch.count - 1;
-            rows[j] = &cage.triangles_double[mvc_triangle_double_stride * batch.triangle[k]];
-            px[j] = x[batch.lane[k]];
-            py[j] = y[batch.lane[k]];
-            pz[j] = z[batch.lane[k]];
+    /// Where the double pass's working memory lies in the block's scratch (after the float
+    /// pass's; see mvc_kernel_scratch_floats).
+    static DoubleScratch double_scratch(const MvcKernelCage& cage, float* scratch) {
+        float* end =
+            scratch + static_cast<std::size_t>(width) *
+                          (cage.vertex_count + 8u * cage.edge_count + 5u * cage.triangle_count);
+        DoubleScratch work;
+        work.edge = reinterpret_cast<double*>(end);
+        work.point = work.edge + static_cast<std::size_t>(4 * width) * cage.edge_count;
+        work.point_lanes = work.point + 4 * width;
+        work.edge_lanes = reinterpret_cast<std::uint32_t*>(work.point_lanes + 4 * width);
+        work.entries = work.edge_lanes + cage.edge_count;
+        return work;
+    }
+
+    /// (edge, lane) entries per call of edge_terms_double: `edge_groups` batches of dwidth, so
+    /// that the batches' square roots, atan2 calls and divisions overlap (each lane's result
+    /// depends only on its own entry, so the grouping changes no result).
+    static constexpr int edge_groups = 3;
+
+    /// count ≤ edge_groups·dwidth (edge, lane) entries in double: Cₑ = P − x×E, θₑ =
+    /// atan2(|Cₑ|, aⱼ·aₖ) with aⱼ·aₖ = pⱼ·pₖ + x·x − x·S, and ½θₑ/|Cₑ| (0 when |Cₑ| = 0: x on
+    /// the edge's line, outside the edge, where θ = 0 and the term vanishes; on the edge x is
+    /// within tolerance of a plane and goes to the exact path). Written to scratch.edge.
+    static void edge_terms_double(const MvcKernelCage& cage, const std::uint32_t* entries,
+                                  int count, const DoubleScratch& scratch) {
+        constexpr int n = edge_groups * dwidth;
+        const double *point[n], *p[n], *e[n], *s[n];
+        for (int j = 0; j < n; ++j) {
+            const std::uint32_t entry = entries[j < count ? j : count - 1];
+            point[j] = &scratch.point[4 * (entry & 15u)];
+            p[j] = &cage.edges_double[mvc_edge_double_stride * (entry >> 4)];
+            e[j] = p[j] + 4;
+            s[j] = p[j] + 8;
         }
-        D w[3];
-        triangle_weights_double(rows, px, py, pz, w);
-        for (int j = 0; j < batch.count; ++j) {
-            const float* d = &cage.triangles[mvc_triangle_stride * batch.triangle[j]];
-            std::uint32_t corner[3];
-            std::memcpy(corner, d + 8, sizeof corner);
-            for (int i = 0; i < 3; ++i)
-                accumulated[corner[i]][batch.lane[j]] += static_cast<float>(w[i][j]);
+        const D zero{}, half_unit = D{} + 0.5, one = D{} + 1.0;
+        D cx[edge_groups], cy[edge_groups], cz[edge_groups], sine[edge_groups], cosine[edge_groups],
+            theta[edge_groups];
+        for (int g = 0; g < edge_groups; ++g) {
+            D x[4], pp[4], ee[4], ss[4];
+            Isa::columns(point + g * dwidth, x);  // x, y, z, x·x
+            Isa::columns(p + g * dwidth, pp);     // P, pⱼ·pₖ
+            Isa::columns(e + g * dwidth, ee);     // E
+            Isa::columns(s + g * dwidth, ss);     // S
+            cx[g] = pp[0] - (x[1] * ee[2] - x[2] * ee[1]);
+            cy[g] = pp[1] - (x[2] * ee[0] - x[0] * ee[2]);
+            cz[g] = pp[2] - (x[0] * ee[1] - x[1] * ee[0]);
+            sine[g] = Isa::sqrt(cx[g] * cx[g] + cy[g] * cy[g] + cz[g] * cz[g]);  // |aⱼ||aₖ|sinθ
+            cosine[g] = (pp[3] + x[3]) - (x[0] * ss[0] + x[1] * ss[1] + x[2] * ss[2]);
         }
-        batch.count = 0;
+        for (int g = 0; g < edge_groups; ++g)
+            theta[g] = Isa::atan2(sine[g], cosine[g]);
+        for (int g = 0; g < edge_groups; ++g) {
+            const auto positive = sine[g] > zero;
+            const D half = positive ? half_unit * theta[g] / (positive ? sine[g] : one) : zero;
+            for (int j = 0; j < dwidth && g * dwidth + j < count; ++j) {
+                const std::uint32_t entry = entries[g * dwidth + j];
+                double* out = &scratch.edge[4 * (entry >> 4) * width + (entry & 15u)];
+                out[0] = cx[g][j];
+                out[width] = cy[g][j];
+                out[2 * width] = cz[g][j];
+                out[3 * width] = half[j];
+            }
+        }
+    }
+
+    /// dwidth doubles from p.
+    static D load_double(const double* p) {
+        D v;
+        std::memcpy(&v, p, sizeof v);
+        return v;
+    }
+
+    /// Triangle t's weights in double for the lanes of `lanes`, from its edges' terms (signed
+    /// by the triangle's direction): m = Σᵢ sᵢ ½θᵢ Cᵢ/|Cᵢ|, wᵢ = sᵢ Cᵢ·m / det(a₀, a₁, a₂), added
+    /// to the float accumulators of those lanes. The lanes are computed dwidth at a time, each
+    /// group only if one of its lanes is asked for.
+    static void triangle_weights_double(const MvcKernelCage& cage, std::uint32_t t,
+                                        std::uint32_t lanes, const DoubleScratch& scratch,
+                                        V* accumulated) {
+        const double* row = &cage.triangles_double[mvc_triangle_double_stride * t];
+        const float* d = &cage.triangles[mvc_triangle_stride * t];
+        std::uint32_t corner[3], edge[3];
+        std::memcpy(corner, d + 8, sizeof corner);
+        std::memcpy(edge, d + 11, sizeof edge);
+        const D zero{}, one = D{} + 1.0;
+        V w[3] = {};
+        constexpr std::uint32_t group_lanes = (1u << dwidth) - 1u;
+        for (int h = 0; h < width / dwidth; ++h) {
+            if ((lanes >> (h * dwidth) & group_lanes) == 0) continue;
+            const double* point = scratch.point_lanes + h * dwidth;
+            const D x = load_double(point), y = load_double(point + width),
+                    z = load_double(point + 2 * width);
+            D cx[3], cy[3], cz[3], mx{}, my{}, mz{};
+            for (int i = 0; i < 3; ++i) {
+                const double* g = &scratch.edge[4 * edge[i] * width + h * dwidth];
+                const double sign = row[8 + i];  // ±1: exact
+                cx[i] = sign * load_double(g);
+                cy[i] = sign * load_double(g + width);
+                cz[i] = sign * load_double(g + 2 * width);
+                const D half = load_double(g + 3 * width);
+                mx += half * cx[i];
+                my += half * cy[i];
+                mz += half * cz[i];
+            }
+            const D det = row[0] * (row[4] - x) + row[1] * (row[5] - y) + row[2] * (row[6] - z);
+            const auto nonzero = det != zero;
+            const D inverse = one / (nonzero ? det : one);
+            for (int i = 0; i < 3; ++i) {
+                const D wi = nonzero ? (cx[i] * mx + cy[i] * my + cz[i] * mz) * inverse : zero;
+                w[i] = Isa::insert_floats(w[i], wi, h);
+            }
+        }
+        const M chosen = ((M{} + static_cast<std::int32_t>(lanes)) & Isa::lane_bit) != 0;
+        for (int i = 0; i < 3; ++i)
+            accumulated[corner[i]] =
+                select(chosen, accumulated[corner[i]] + w[i], accumulated[corner[i]]);
+    }
+
+    /// The double pass over the pending (triangle, lanes) entries: first the terms of every
+    /// (edge, lane) pair they need, once each (an edge serves both its triangles), then the
+    /// triangles' weights in triangle order.
+    static void double_pass(const MvcKernelCage& cage, const std::uint32_t* pending,
+                            std::uint32_t pending_count, V x, V y, V z,
+                            const DoubleScratch& scratch, V* accumulated) {
+        for (int l = 0; l < width; ++l) {
+            double* point = &scratch.point[4 * l];
+            point[0] = x[l];
+            point[1] = y[l];
+            point[2] = z[l];
+            point[3] = point[0] * point[0] + point[1] * point[1] + point[2] * point[2];
+            for (int c = 0; c < 3; ++c)
+                scratch.point_lanes[c * width + l] = point[c];
+        }
+        // pending[2k]: a triangle, pending[2k + 1]: its lanes.
+        auto edges = [&](std::uint32_t k, std::uint32_t(&edge)[3]) {
+            std::memcpy(edge, &cage.triangles[mvc_triangle_stride * pending[2 * k] + 11],
+                        sizeof edge);
+        };
+        // edge_lanes is all zero here: zero-filled with the scratch, and zeroed again below
+        // for every edge it lists.
+        for (std::uint32_t k = 0; k < pending_count; ++k) {
+            std::uint32_t edge[3];
+            edges(k, edge);
+            for (std::uint32_t e : edge)
+                scratch.edge_lanes[e] |= pending[2 * k + 1];
+        }
+        int count = 0;
+        for (std::uint32_t k = 0; k < pending_count; ++k) {
+            std::uint32_t edge[3];
+            edges(k, edge);
+            for (std::uint32_t e : edge) {
+                count = append(scratch.entries, count, e, scratch.edge_lanes[e]);
+                scratch.edge_lanes[e] = 0;  // listed once
+            }
+        }
+        constexpr int edge_step = edge_groups * dwidth;
+        for (int j = 0; j < count; j += edge_step)
+            edge_terms_double(cage, scratch.entries + j,
+                              count - j < edge_step ? count - j : edge_step, scratch);
+        for (std::uint32_t k = 0; k < pending_count; ++k)
+            triangle_weights_double(cage, pending[2 * k], pending[2 * k + 1], scratch, accumulated);
     }
 
     static std::uint32_t block(const MvcKernelCage& cage, const float* points, float* rows,
@@ -242,24 +370,20 @@ struct MvcKernel {
             }
             const std::uint32_t unresolved = ~Isa::lane_bits(resolved) & valid_lanes;
             if (unresolved != 0) {
-                // Face t into the slot of the face_data entry already consumed (in order).
+                // (t, lanes) into the pending list at the start of face_data, over entries
+                // already consumed (8 bytes per entry, ≤ 8t + 8 < 20·width·(t + 1)).
                 const std::uint32_t slot[2] = {t, unresolved};
-                std::memcpy(&face_data[5 * pending_count], slot, sizeof slot);
+                std::memcpy(reinterpret_cast<std::uint32_t*>(face_data) + 2 * pending_count, slot,
+                            sizeof slot);
                 ++pending_count;
+                triangles_in_double += static_cast<std::uint64_t>(__builtin_popcount(unresolved));
             }
         }
-        DoubleBatch batch;
-        for (std::uint32_t k = 0; k < pending_count; ++k) {
-            std::uint32_t slot[2];
-            std::memcpy(slot, &face_data[5 * k], sizeof slot);
-            for (std::uint32_t lanes = slot[1]; lanes != 0; lanes &= lanes - 1) {
-                batch.triangle[batch.count] = slot[0];
-                batch.lane[batch.count] = __builtin_ctz(lanes);
-                ++triangles_in_double;
-                if (++batch.count == dwidth) flush(cage, batch, x, y, z, accumulated);
-            }
+        if (pending_count != 0) {
+            const DoubleScratch work = double_scratch(cage, scratch);
+            double_pass(cage, reinterpret_cast<const std::uint32_t*>(face_data), pending_count, x,
+                        y, z, work, accumulated);
         }
-        if (batch.count != 0) flush(cage, batch, x, y, z, accumulated);
 
         V total{};
         for (std::uint32_t v = 0; v < vertex_count; ++v)
