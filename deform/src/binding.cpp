@@ -3,18 +3,13 @@
 #include <omp.h>
 
 #include <algorithm>
-#include <array>
-#include <atomic>
-#include <bit>
 #include <cassert>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <limits>
 #include <new>
-#include <numeric>
 #include <sstream>
-#include <tuple>
 #include <vector>
 
 #if defined(__linux__)
@@ -23,7 +18,7 @@
 
 #include <glm/geometric.hpp>
 
-#include "fan_normal.hpp"
+#include "detail/normal_groups.hpp"
 #include "treecage/deform/mean_value_coordinates.hpp"
 
 namespace treecage {
@@ -42,7 +37,13 @@ namespace {
 
 constexpr std::size_t storage_alignment = 64;
 constexpr std::size_t lanes = Binding::lanes;
-static_assert(detail::fan_start_bit == 0x80000000u);
+// The step of the central differences for the weights' gradients, relative to the smallest cage
+// of a chain (its bounding-box diagonal).
+constexpr double gradient_step = 2e-3;
+// A block whose vertices lie farther than this × the chain's smallest cage from their centroid
+// gets a gradient per vertex (a fine block, see normal_groups.hpp).
+constexpr double wide_block = 0.02;
+static_assert(lanes == detail::block_lanes);
 
 template <class... Parts>
 Error error(const Parts&... parts) {
@@ -135,130 +136,6 @@ double seam_proximity(std::span<const SkeletonPoint> junction, const glm::dvec3&
     return 1.0 - excess * excess * (3.0 - 2.0 * excess);
 }
 
-// Chains a vertex's incident triangles (v, b, c), given as pairs (b, c), into fans of
-// neighbours b0 c0=b1 c1=b2 …, so that the normal costs one cross product per triangle and one
-// index per neighbour. Open fans start where no other triangle ends; the rest are closed loops.
-// Writes at most 2·pairs.size() entries to `out`, returns how many; `used` is scratch.
-std::size_t build_fans(std::span<const std::array<std::uint32_t, 2>> pairs, std::vector<char>& used,
-                       std::uint32_t* out) {
-    const std::size_t k = pairs.size();
-    used.assign(k, 0);
-    std::size_t written = 0;
-    for (std::size_t remaining = k; remaining > 0;) {
-        std::size_t start = k;
-        for (std::size_t i = 0; i < k && start == k; ++i) {
-            if (used[i]) continue;
-            bool continues_another = false;
-            for (std::size_t j = 0; j < k && !continues_another; ++j)
-                continues_another = !used[j] && j != i && pairs[j][1] == pairs[i][0];
-            if (!continues_another) start = i;
-        }
-        if (start == k)  // only closed loops are left
-            start = static_cast<std::size_t>(std::find(used.begin(), used.end(), 0) - used.begin());
-        used[start] = 1;
-        --remaining;
-        out[written++] = pairs[start][0] | detail::fan_start_bit;
-        std::uint32_t tail = out[written++] = pairs[start][1];
-        for (bool extended = true; extended && remaining > 0;) {
-            extended = false;
-            for (std::size_t j = 0; j < k; ++j)
-                if (!used[j] && pairs[j][0] == tail) {
-                    used[j] = 1;
-                    --remaining;
-                    tail = out[written++] = pairs[j][1];
-                    extended = true;
-                    break;
-                }
-        }
-    }
-    return written;
-}
-
-// The four-neighbour stencils of a block of `lanes` vertices, when all of them are regular: a
-// single closed fan of an even number k ≥ 4 of neighbours f₀ … f_{k−1} (an inner vertex of a
-// tube or any closed surface; not a boundary, a hard edge, a leaf's rim). Its chords through
-// the vertex are f_i − f_{i+k/2}; the stencil takes the two most nearly orthogonal (a sine of
-// at least ½), ordered so that their cross product points along the fan normal. A block that
-// was uniform gets the same chords in every lane (the best for its worst lane), so it stays
-// uniform. Writes rows a, b, c, d (lanes entries each, no fan_start_bit) to `out`; false if a
-// vertex is not regular or no chord pair is good enough. frame: the block's fan frames.
-bool stencil_chords(const float* positions, const std::uint32_t* fans, const std::size_t* offsets,
-                    const std::uint32_t* counts, std::size_t first_vertex,
-                    const detail::FrameBlock& frame, std::uint32_t* out) {
-    constexpr std::uint32_t index_bits = ~detail::fan_start_bit;
-    constexpr std::size_t most_neighbours = 16;
-    const std::uint32_t* fan[lanes];
-    std::size_t k[lanes];
-    for (std::size_t l = 0; l < lanes; ++l) {
-        const std::size_t v = first_vertex + l;
-        const std::uint32_t* f = fans + offsets[v];
-        const std::size_t count = counts[v];
-        if (count < 5 || count % 2 == 0 || count - 1 > most_neighbours || !frame.valid[l])
-            return false;
-        if (!(f[0] & detail::fan_start_bit) || f[count - 1] != (f[0] & index_bits)) return false;
-        for (std::size_t j = 1; j < count; ++j)
-            if (f[j] & detail::fan_start_bit) return false;
-        fan[l] = f;
-        k[l] = count - 1;
-    }
-    auto point = [&](std::uint32_t v) {
-        const float* p = positions + 3 * std::size_t(v & index_bits);
-        return glm::dvec3(p[0], p[1], p[2]);
-    };
-    auto chord = [&](std::size_t l, std::size_t i) {
-        return point(fan[l][i]) - point(fan[l][i + k[l] / 2]);
-    };
-    auto sine = [&](std::size_t l, std::size_t i, std::size_t j) {
-        const glm::dvec3 a = chord(l, i), b = chord(l, j);
-        const double scale = glm::length(a) * glm::length(b);
-        return scale > 0.0 ? glm::length(glm::cross(a, b)) / scale : 0.0;
-    };
-    auto write = [&](std::size_t l, std::size_t i, std::size_t j) {
-        const glm::dvec3 n = glm::cross(chord(l, i), chord(l, j));
-        const glm::dvec3 fan_normal(frame.nx[l], frame.ny[l], frame.nz[l]);
-        if (glm::dot(n, fan_normal) < 0.0) std::swap(i, j);
-        const std::size_t half = k[l] / 2;
-        out[0 * lanes + l] = fan[l][i] & index_bits;
-        out[1 * lanes + l] = fan[l][i + half] & index_bits;
-        out[2 * lanes + l] = fan[l][j] & index_bits;
-        out[3 * lanes + l] = fan[l][j + half] & index_bits;
-    };
-    constexpr double least_sine = 0.5;
-    // Same relative fans in every lane (a uniform stretch of a ring): common chords.
-    bool alike = true;
-    for (std::size_t l = 1; l < lanes && alike; ++l) {
-        alike = k[l] == k[0];
-        for (std::size_t j = 0; j < k[0] && alike; ++j)
-            alike = (fan[l][j] & index_bits) - (fan[0][j] & index_bits) == std::uint32_t(l);
-    }
-    if (alike) {
-        double best = 0.0;
-        std::size_t best_i = 0, best_j = 0;
-        for (std::size_t i = 0; i < k[0] / 2; ++i)
-            for (std::size_t j = i + 1; j < k[0] / 2; ++j) {
-                double worst = 1.0;
-                for (std::size_t l = 0; l < lanes; ++l)
-                    worst = std::min(worst, sine(l, i, j));
-                if (worst > best) best = worst, best_i = i, best_j = j;
-            }
-        if (best >= least_sine) {
-            for (std::size_t l = 0; l < lanes; ++l)
-                write(l, best_i, best_j);
-            return true;
-        }
-    }
-    for (std::size_t l = 0; l < lanes; ++l) {
-        double best = 0.0;
-        std::size_t best_i = 0, best_j = 0;
-        for (std::size_t i = 0; i < k[l] / 2; ++i)
-            for (std::size_t j = i + 1; j < k[l] / 2; ++j)
-                if (const double s = sine(l, i, j); s > best) best = s, best_i = i, best_j = j;
-        if (best < least_sine) return false;
-        write(l, best_i, best_j);
-    }
-    return true;
-}
-
 }  // namespace
 
 class BindingBuilder {
@@ -279,7 +156,7 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
     // ---- The mesh.
     const std::size_t vertex_count = mesh.positions.size();
     if (vertex_count == 0) return error("the mesh has no vertices");
-    // Fan entries keep a flag in the top bit and the gather needs 3·index in 31 bits.
+    // Vertex indices, and three times them, are kept in 31 bits.
     if (vertex_count > 0x7fffffffu / 3)
         return error("the mesh has ", vertex_count, " vertices; at most ", 0x7fffffffu / 3,
                      " can be bound");
@@ -380,7 +257,7 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
     }
     std::vector<Run> runs;
     Scratch<std::uint32_t> vertex_run(vertex_count);
-    std::size_t weight_floats = 0;
+    std::size_t weight_floats = 0, block_total = 0;
     std::size_t max_weights = 0;
     for (std::size_t v = 0; v < vertex_count;) {
         std::size_t end = v + 1;
@@ -393,285 +270,151 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
         if (weight_floats > std::numeric_limits<std::uint32_t>::max())
             return error("the packed weights would exceed 2^32 floats; use fewer or smaller cages");
         runs.push_back({std::uint32_t(v), std::uint32_t(end - v), vertex_chain[v],
-                        std::uint32_t(weight_floats)});
-        weight_floats += round_up(end - v, lanes) * rows;
+                        std::uint32_t(weight_floats), std::uint32_t(block_total)});
+        // Blocks aligned to the vertex index: the first may start before the run.
+        const std::size_t blocks = (v % lanes + (end - v) + lanes - 1) / lanes;
+        weight_floats += blocks * lanes * rows;
+        block_total += blocks;
         v = end;
     }
     if (weight_floats > std::numeric_limits<std::uint32_t>::max())
         return error("the packed weights would exceed 2^32 floats; use fewer or smaller cages");
 
-    // ---- Welding for normals: copies of a vertex (same branch, same rest position) whose rest
-    // normals agree are one point of a smooth surface cut by a UV seam; they share the fans of
-    // all copies, so each sees the whole ring around it. Copies whose normals differ (a hard
-    // edge, the two sides of a leaf) stay apart. Copies are bound alike (same branch, same
-    // position), so they deform alike and the shared fans stay valid.
-    Scratch<std::uint32_t> weld(vertex_count);
-    {
-        // "Same position" is within 1e-6 of the mesh's size: seam copies computed from cos 0
-        // and cos 2π differ in the last bits. Candidates come from a grid of cells a thousand
-        // times the tolerance, sorted by a hash of (branch, cell); a vertex that close to a
-        // cell's side also looks in the neighbouring cell. weld[v] is the lowest-index vertex
-        // that agrees with v, so the result does not depend on any order of processing.
-        glm::dvec3 low(std::numeric_limits<double>::max());
-        glm::dvec3 high(std::numeric_limits<double>::lowest());
-        for (const glm::vec3& p : mesh.positions) {
-            low = glm::min(low, glm::dvec3(p));
-            high = glm::max(high, glm::dvec3(p));
+    // ---- Which blocks are fine (normal_groups.hpp): a vertex in a seam collar's blend (a level's
+    // proximity strictly between 0 and 1, or different at two vertices of the block), or the
+    // block's vertices farther than wide_block × the chain's smallest cage from their centroid.
+    // A bounding sphere of each cage's junction (collar included), to skip the far points.
+    std::vector<glm::dvec3> junction_centre(cage_count);
+    std::vector<double> junction_reach(cage_count, -1.0);
+    std::vector<double> smallest_cage(cage_count, std::numeric_limits<double>::max());
+    for (std::size_t c = 0; c < cage_count; ++c) {
+        const std::vector<SkeletonPoint>& junction = rig.cages[c].junction;
+        if (!junction.empty() && seam_width > 0.0f) {
+            glm::dvec3 centre(0.0);
+            for (const SkeletonPoint& q : junction)
+                centre += glm::dvec3(q.position) / double(junction.size());
+            double reach = 0.0;
+            for (const SkeletonPoint& q : junction)
+                reach = std::max(reach, glm::distance(centre, glm::dvec3(q.position)) +
+                                            (1.0 + double(seam_width)) * double(q.radius));
+            junction_centre[c] = centre;
+            junction_reach[c] = reach;
         }
-        const double diagonal = std::max(glm::length(high - low), 1e-30);
-        const double tolerance = 1e-6 * diagonal;
-        const double cell_size = 1e-3 * diagonal;
-        auto cell_key = [&](std::uint32_t v, glm::dvec3 shift) {
-            const glm::dvec3 c =
-                glm::floor((glm::dvec3(mesh.positions[v]) + shift - low) / cell_size);
-            std::uint64_t h = mesh.branch_ids[v];
-            for (double x : {c.x, c.y, c.z})  // FNV-style mixing; collisions only add candidates
-                h = (h ^ std::uint64_t(std::int64_t(x))) * 0x100000001b3ull;
-            return h;
-        };
-        struct Keyed {
-            std::uint64_t key;
-            std::uint32_t vertex;
-            bool operator<(const Keyed& o) const {
-                return key != o.key ? key < o.key : vertex < o.vertex;
-            }
-        };
-        Scratch<Keyed> sorted(vertex_count);
-#pragma omp parallel for schedule(static) num_threads(threads)
-        for (std::size_t v = 0; v < vertex_count; ++v)
-            sorted[v] = {cell_key(std::uint32_t(v), glm::dvec3(0.0)), std::uint32_t(v)};
-        // Two halves sorted side by side, then merged: the sort is most of the welding's time.
-        Keyed* const middle = sorted.begin() + vertex_count / 2;
-#pragma omp parallel sections num_threads(std::min(threads, 2))
-        {
-#pragma omp section
-            std::sort(sorted.begin(), middle);
-#pragma omp section
-            std::sort(middle, sorted.end());
+        // The cage's size: its bounding-box diagonal; a chain's smallest, for the parent first.
+        const std::span<const float> q = rig.cage_vertices(c);
+        glm::dvec3 low(std::numeric_limits<double>::max()), high(-low);
+        for (std::size_t k = 0; k < q.size(); k += 3) {
+            const glm::dvec3 x(q[k], q[k + 1], q[k + 2]);
+            low = glm::min(low, x);
+            high = glm::max(high, x);
         }
-        std::inplace_merge(sorted.begin(), middle, sorted.end());
-        auto agree = [&](std::uint32_t a, std::uint32_t b) {
-            if (mesh.branch_ids[a] != mesh.branch_ids[b]) return false;
-            if (glm::distance(glm::dvec3(mesh.positions[a]), glm::dvec3(mesh.positions[b])) >
-                tolerance)
-                return false;
-            if (!has_normals) return true;
-            const glm::vec3 na = mesh.normals[a], nb = mesh.normals[b];
-            return glm::dot(na, nb) > 0.9f * glm::length(na) * glm::length(nb);
-        };
-        auto lowest_in_cell = [&](std::uint32_t v, std::uint64_t key, std::uint32_t best) {
-            const Keyed* it = std::lower_bound(sorted.begin(), sorted.end(), Keyed{key, 0u});
-            for (; it != sorted.end() && it->key == key && it->vertex < best; ++it)
-                if (it->vertex != v && agree(it->vertex, v)) best = it->vertex;
-            return best;
-        };
-#pragma omp parallel for schedule(dynamic, 4096) num_threads(threads)
-        for (std::size_t i = 0; i < vertex_count; ++i) {
-            const std::uint32_t v = sorted[i].vertex;
-            std::uint32_t best = v;
-            // Its own cell: the run of equal keys around i, lower indices first.
-            std::size_t first = i;
-            while (first > 0 && sorted[first - 1].key == sorted[i].key)
-                --first;
-            for (std::size_t j = first; j < i; ++j)
-                if (agree(sorted[j].vertex, v)) {
-                    best = sorted[j].vertex;
-                    break;
-                }
-            // Neighbouring cells, when v is within the tolerance of a side.
-            glm::dvec3 shift(0.0);
-            bool near_side = false;
-            for (int axis = 0; axis < 3; ++axis) {
-                const double x = (double(mesh.positions[v][axis]) - low[axis]) / cell_size;
-                const double f = x - std::floor(x);
-                if (f * cell_size < tolerance) shift[axis] = -tolerance, near_side = true;
-                if ((1.0 - f) * cell_size < tolerance) shift[axis] = tolerance, near_side = true;
-            }
-            if (near_side)
-                for (int corner = 1; corner < 8; ++corner) {
-                    glm::dvec3 s(0.0);
-                    bool distinct = true;
-                    for (int axis = 0; axis < 3; ++axis)
-                        if (corner >> axis & 1) {
-                            s[axis] = shift[axis];
-                            distinct = distinct && shift[axis] != 0.0;
-                        }
-                    if (distinct) best = lowest_in_cell(v, cell_key(v, s), best);
-                }
-            weld[v] = best;
-        }
+        smallest_cage[c] = glm::length(high - low);
+        if (rig.cages[c].parent != Cage::no_parent)
+            smallest_cage[c] = std::min(smallest_cage[c], smallest_cage[rig.cages[c].parent]);
     }
-
-    // ---- Adjacency: each (welded) vertex's incident triangles as fans of neighbours. Filled in
-    // parallel, then each list sorted so the result does not depend on the threads' timing.
-    const std::size_t triangle_count = mesh.indices.size() / 3;
-    auto welded = [&](std::size_t t, int j) { return weld[mesh.indices[3 * t + std::size_t(j)]]; };
-    auto degenerate = [&](std::size_t t) {
-        return welded(t, 0) == welded(t, 1) || welded(t, 1) == welded(t, 2) ||
-               welded(t, 0) == welded(t, 2);
+    // The seam proximity of point p to cage c's junction (0 far away).
+    const auto proximity_to = [&](std::uint32_t c, const glm::dvec3& p) {
+        if (junction_reach[c] < 0.0 || glm::distance(p, junction_centre[c]) > junction_reach[c])
+            return 0.0;
+        return seam_proximity(rig.cages[c].junction, p, double(seam_width));
     };
-    Scratch<std::uint32_t> incident_offsets(vertex_count + 1);
-    std::fill(incident_offsets.begin(), incident_offsets.end(), 0u);
-#pragma omp parallel for schedule(static) num_threads(threads)
-    for (std::size_t t = 0; t < triangle_count; ++t)
-        if (!degenerate(t))
-            for (int j = 0; j < 3; ++j)
-                std::atomic_ref<std::uint32_t>(incident_offsets[welded(t, j) + 1])
-                    .fetch_add(1, std::memory_order_relaxed);
-    for (std::size_t v = 0; v < vertex_count; ++v)
-        incident_offsets[v + 1] += incident_offsets[v];
-    Scratch<std::array<std::uint32_t, 2>> incident(incident_offsets[vertex_count]);
-    {
-        Scratch<std::uint32_t> cursor(vertex_count);
-        std::copy_n(incident_offsets.begin(), vertex_count, cursor.begin());
-#pragma omp parallel for schedule(static) num_threads(threads)
-        for (std::size_t t = 0; t < triangle_count; ++t) {
-            if (degenerate(t)) continue;
-            const std::uint32_t a = welded(t, 0), b = welded(t, 1), c = welded(t, 2);
-            auto next = [&](std::uint32_t v) {
-                return std::atomic_ref<std::uint32_t>(cursor[v]).fetch_add(
-                    1, std::memory_order_relaxed);
-            };
-            incident[next(a)] = {b, c};
-            incident[next(b)] = {c, a};
-            incident[next(c)] = {a, b};
+    std::vector<std::uint8_t> fine(block_total, 0);
+#pragma omp parallel for schedule(dynamic, 1) num_threads(threads)
+    for (std::size_t r = 0; r < runs.size(); ++r) {
+        const Run& run = runs[r];
+        if (run.chain == Binding::no_chain) continue;
+        const std::span<const std::uint32_t> chain(
+            chain_cages.data() + chain_cage_offsets[run.chain],
+            chain_cage_offsets[run.chain + 1] - chain_cage_offsets[run.chain]);
+        const std::size_t run_base = run.first_vertex - run.first_vertex % lanes;
+        const std::size_t end = std::size_t{run.first_vertex} + run.vertex_count;
+        for (std::size_t v0 = run_base; v0 < end; v0 += lanes) {
+            const std::size_t from = std::max<std::size_t>(v0, run.first_vertex);
+            const std::size_t to = std::min(v0 + lanes, end);
+            glm::dvec3 centroid(0.0);
+            for (std::size_t v = from; v < to; ++v)
+                centroid += glm::dvec3(mesh.positions[v]);
+            centroid /= double(to - from);
+            double spread = 0.0;
+            bool blended = false;
+            for (std::size_t v = from; v < to; ++v) {
+                const glm::dvec3 p(mesh.positions[v]);
+                spread = std::max(spread, glm::distance(p, centroid));
+                for (std::uint32_t c : chain) {
+                    const double beta = proximity_to(c, p);
+                    blended = blended || (beta > 0.0 && beta < 1.0) ||
+                              beta != proximity_to(c, glm::dvec3(mesh.positions[from]));
+                }
+            }
+            fine[run.first_block + (v0 - run_base) / lanes] =
+                blended || spread > wide_block * smallest_cage[run.chain];
         }
-#pragma omp parallel for schedule(dynamic, 4096) num_threads(threads)
-        for (std::size_t v = 0; v < vertex_count; ++v)
-            std::sort(incident.begin() + incident_offsets[v],
-                      incident.begin() + incident_offsets[v + 1]);
     }
-    // Room for each vertex's fans: at most two entries per incident triangle of its weld group.
-    Scratch<std::size_t> loose_offsets(vertex_count + 1);
-    loose_offsets[0] = 0;
-    for (std::size_t v = 0; v < vertex_count; ++v)
-        loose_offsets[v + 1] = loose_offsets[v] + 2 * std::size_t(incident_offsets[weld[v] + 1] -
-                                                                  incident_offsets[weld[v]]);
+    // ---- The normal groups' layout: per run, its blocks in order; up to group_blocks
+    // consecutive coarse blocks share a group, a fine block has one of its own.
+    std::vector<std::uint32_t> block_entries(block_total);
+    std::size_t normal_floats = 0;
+    for (const Run& run : runs) {
+        const std::size_t width = chain_width(run.chain);
+        const std::size_t run_base = run.first_vertex - run.first_vertex % lanes;
+        const std::size_t blocks =
+            (std::size_t{run.first_vertex} + run.vertex_count - run_base + lanes - 1) / lanes;
+        normal_floats = round_up(normal_floats, storage_alignment / sizeof(float));
+        for (std::size_t b = 0; b < blocks;) {
+            const std::size_t at = run.first_block + b;
+            std::size_t count = 1;
+            if (!fine[at])
+                while (count < detail::group_blocks && b + count < blocks && !fine[at + count])
+                    ++count;
+            if (normal_floats / detail::group_offset_unit >
+                (std::numeric_limits<std::uint32_t>::max() >> detail::entry_offset_shift))
+                return error(
+                    "the normals' data would exceed 2^31 floats; use fewer or smaller "
+                    "cages");
+            for (std::size_t i = 0; i < count; ++i)
+                block_entries[at + i] = std::uint32_t(normal_floats / detail::group_offset_unit)
+                                            << detail::entry_offset_shift |
+                                        (fine[at] ? detail::fine_block_bit : std::uint32_t(i));
+            normal_floats += detail::group_floats(width, count);
+            b += count;
+        }
+    }
 
-    // Fans per vertex, at most two entries per incident triangle of its weld group.
-    const auto* positions = reinterpret_cast<const float*>(mesh.positions.data());
-    Scratch<std::uint32_t> loose_fans(loose_offsets[vertex_count]);
-    Scratch<std::uint32_t> fan_count(vertex_count);
-#pragma omp parallel num_threads(threads)
+    // ---- Rest normals, unit: the mesh's; where it has none (or a zero one), the area-weighted
+    // normal of the vertex's triangles; +Y for a vertex in no triangle (as compute_vertex_normals
+    // does).
+    Scratch<glm::vec3> rest_normals(vertex_count);
     {
-        std::vector<char> used;
-#pragma omp for schedule(dynamic, 4096)
+        bool all_given = has_normals;
+        for (std::size_t v = 0; v < vertex_count && all_given; ++v)
+            all_given = glm::dot(mesh.normals[v], mesh.normals[v]) > 0.0f;
+        std::vector<glm::dvec3> area_normals;
+        if (!all_given) {
+            area_normals.assign(vertex_count, glm::dvec3(0.0));
+            for (std::size_t i = 0; i < mesh.indices.size(); i += 3) {
+                const std::uint32_t a = mesh.indices[i], b = mesh.indices[i + 1],
+                                    c = mesh.indices[i + 2];
+                const glm::dvec3 pa(mesh.positions[a]);
+                const glm::dvec3 n = glm::cross(glm::dvec3(mesh.positions[b]) - pa,
+                                                glm::dvec3(mesh.positions[c]) - pa);
+                for (std::uint32_t u : {a, b, c})
+                    area_normals[u] += n;
+            }
+        }
         for (std::size_t v = 0; v < vertex_count; ++v) {
-            const std::size_t first = incident_offsets[weld[v]];
-            fan_count[v] = static_cast<std::uint32_t>(
-                build_fans({incident.data() + first, incident_offsets[weld[v] + 1] - first}, used,
-                           loose_fans.data() + loose_offsets[v]));
-        }
-    }
-    // Blocks of `lanes` vertices, each lane's fans padded to the block's longest: first in the
-    // general layout (an absolute entry per lane and slot).
-    const std::size_t block_count = (vertex_count + lanes - 1) / lanes;
-    std::vector<std::size_t> general_offsets(block_count + 1, 0);
-    for (std::size_t block = 0; block < block_count; ++block) {
-        std::uint32_t slots = 0;
-        for (std::size_t v = block * lanes; v < std::min(vertex_count, (block + 1) * lanes); ++v)
-            slots = std::max(slots, fan_count[v]);
-        general_offsets[block + 1] = general_offsets[block] + std::size_t{slots} * lanes;
-    }
-    Scratch<std::uint32_t> general(general_offsets[block_count]);
-    Scratch<float> coordinates(3 * lanes * block_count);
-    std::vector<std::uint32_t> block_slots(block_count);
-
-    // Each block's padded fans, then its rest frames (with the deformer's own function, so at
-    // rest it finds exactly these), and each rest normal as coordinates in its frame. A lane
-    // without a frame (no triangles, zero area) gets only padding, so it never has one, and
-    // keeps its normal as it is. A block whose eight vertices are all regular (see
-    // stencil_chords) takes its frames from the four-neighbour stencil instead, when it gives
-    // every lane a frame. Last, whether the block is uniform: every lane's neighbour in a slot
-    // at the same offset from the lane's own vertex (a stretch of a tube's ring).
-    Scratch<std::uint32_t> stencil_entries(4 * lanes * block_count);
-#pragma omp parallel for schedule(static) num_threads(threads)
-    for (std::size_t block = 0; block < block_count; ++block) {
-        const std::size_t first_vertex = block * lanes;
-        std::uint32_t* const entries = general.data() + general_offsets[block];
-        const auto slots =
-            std::uint32_t((general_offsets[block + 1] - general_offsets[block]) / lanes);
-        auto pad = [&](std::size_t l) {
-            const auto self = std::uint32_t(std::min(first_vertex + l, vertex_count - 1));
-            for (std::uint32_t j = 0; j < slots; ++j)
-                entries[j * lanes + l] = self | detail::fan_start_bit;
-        };
-        for (std::size_t l = 0; l < lanes; ++l) {
-            pad(l);
-            const std::size_t v = first_vertex + l;
-            if (v < vertex_count)
-                for (std::uint32_t j = 0; j < fan_count[v]; ++j)
-                    entries[j * lanes + l] = loose_fans[loose_offsets[v] + j];
-        }
-        detail::FrameBlock frame;
-        detail::surface_frames(positions, entries, slots, first_vertex, vertex_count, frame);
-        // The rest normal of each lane, unit: as given, or the fan normal without one.
-        glm::vec3 rest_normal[lanes];
-        for (std::size_t l = 0; l < lanes; ++l) {
-            const std::size_t v = std::min(first_vertex + l, vertex_count - 1);
             const glm::vec3 given = has_normals ? mesh.normals[v] : glm::vec3(0.0f);
             const float given_length = glm::length(given);
-            if (given_length > 0.0f)
-                rest_normal[l] = given / given_length;
-            else if (frame.valid[l])
-                rest_normal[l] = glm::vec3(frame.nx[l], frame.ny[l], frame.nz[l]);
-            else  // +Y if there is none, as compute_vertex_normals does
-                rest_normal[l] = glm::vec3(0.0f, 1.0f, 0.0f);
-        }
-        std::uint32_t* const stencil = stencil_entries.data() + 4 * lanes * block;
-        bool use_stencil = first_vertex + lanes <= vertex_count &&
-                           stencil_chords(positions, loose_fans.data(), loose_offsets.data(),
-                                          fan_count.data(), first_vertex, frame, stencil);
-        detail::FrameBlock stencil_frame;
-        if (use_stencil) {
-            detail::surface_frames(positions, stencil, 4 | detail::stencil_block_bit, first_vertex,
-                                   vertex_count, stencil_frame);
-            for (std::size_t l = 0; l < lanes; ++l)
-                use_stencil = use_stencil && stencil_frame.valid[l] != 0;
-        }
-        const detail::FrameBlock& rest_frame = use_stencil ? stencil_frame : frame;
-        float* const c_out = coordinates.data() + 3 * lanes * block;
-        for (std::size_t l = 0; l < lanes; ++l) {
-            // Unit rest normals give unit deformed normals (the frames are orthonormal).
-            const glm::vec3 n = rest_normal[l];
-            glm::vec3 c;
-            if (rest_frame.valid[l]) {
-                const detail::FrameBlock& f = rest_frame;
-                c = {n.x * f.tx[l] + n.y * f.ty[l] + n.z * f.tz[l],
-                     n.x * f.bx[l] + n.y * f.by[l] + n.z * f.bz[l],
-                     n.x * f.nx[l] + n.y * f.ny[l] + n.z * f.nz[l]};
+            if (given_length > 0.0f) {
+                rest_normals[v] = given / given_length;
+            } else if (const double length =
+                           area_normals.empty() ? 0.0 : glm::length(area_normals[v]);
+                       length > 0.0) {
+                rest_normals[v] = glm::vec3(area_normals[v] / length);
             } else {
-                // No surface to follow: the normal stays as it is.
-                c = n;
-                pad(l);
+                rest_normals[v] = glm::vec3(0.0f, 1.0f, 0.0f);
             }
-            for (int axis = 0; axis < 3; ++axis)
-                c_out[std::size_t(axis) * lanes + l] = c[axis];
         }
-        const std::uint32_t* const rows = use_stencil ? stencil : entries;
-        const std::uint32_t row_count = use_stencil ? 4 : slots;
-        bool uniform = first_vertex + lanes <= vertex_count;
-        for (std::uint32_t j = 0; j < row_count && uniform; ++j) {
-            const std::uint32_t* row = rows + std::size_t(j) * lanes;
-            for (std::size_t l = 1; l < lanes && uniform; ++l)
-                uniform = (row[l] & detail::fan_start_bit) == (row[0] & detail::fan_start_bit) &&
-                          (row[l] & ~detail::fan_start_bit) - (row[0] & ~detail::fan_start_bit) ==
-                              std::uint32_t(l);
-        }
-        block_slots[block] = row_count | (use_stencil ? detail::stencil_block_bit : 0u) |
-                             (uniform ? detail::uniform_block_bit : 0u);
     }
-    // Compacted: a uniform block keeps one entry per slot, the offset (and start flag).
-    std::vector<std::uint32_t> block_offsets(block_count + 1, 0);
-    for (std::size_t block = 0; block < block_count; ++block) {
-        const std::uint32_t slots = block_slots[block] & detail::block_slot_mask;
-        const bool uniform = block_slots[block] & detail::uniform_block_bit;
-        const std::size_t end = block_offsets[block] + std::size_t{slots} * (uniform ? 1 : lanes);
-        if (end > std::numeric_limits<std::uint32_t>::max())
-            return error("the mesh's adjacency would exceed 2^32 entries");
-        block_offsets[block + 1] = static_cast<std::uint32_t>(end);
-    }
-    const std::size_t fan_entry_count = block_offsets[block_count];
 
     // ---- One allocation for everything the runtime reads.
     std::size_t carry_total = 0;
@@ -691,12 +434,8 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
     const std::size_t at_chain_controls = plan.add<std::uint32_t>(chain_controls.size());
     const std::size_t at_runs = plan.add<Run>(runs.size(), storage_alignment);
     const std::size_t at_weights = plan.add<float>(weight_floats, storage_alignment);
-    const std::size_t at_block_offsets =
-        plan.add<std::uint32_t>(block_count + 1, storage_alignment);
-    const std::size_t at_block_slots = plan.add<std::uint32_t>(block_count, storage_alignment);
-    const std::size_t at_fans = plan.add<std::uint32_t>(fan_entry_count, storage_alignment);
-    const std::size_t at_normals = plan.add<float>(3 * lanes * block_count, storage_alignment);
-    const std::size_t at_reach = plan.add<std::uint32_t>(block_count, storage_alignment);
+    const std::size_t at_normal_groups = plan.add<float>(normal_floats, storage_alignment);
+    const std::size_t at_normal_blocks = plan.add<std::uint32_t>(block_total, storage_alignment);
 
     Binding binding;
     binding.storage_.reset(
@@ -719,14 +458,9 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
         array(at_chain_controls, chain_controls.size(), static_cast<std::uint32_t*>(nullptr));
     const auto runs_out = array(at_runs, runs.size(), static_cast<Run*>(nullptr));
     const auto weights = array(at_weights, weight_floats, static_cast<float*>(nullptr));
-    const auto block_offsets_out =
-        array(at_block_offsets, block_count + 1, static_cast<std::uint32_t*>(nullptr));
-    const auto block_slots_out =
-        array(at_block_slots, block_count, static_cast<std::uint32_t*>(nullptr));
-    const auto fans = array(at_fans, fan_entry_count, static_cast<std::uint32_t*>(nullptr));
-    const auto normals_out =
-        array(at_normals, 3 * lanes * block_count, static_cast<float*>(nullptr));
-    const auto reach_out = array(at_reach, block_count, static_cast<std::uint32_t*>(nullptr));
+    const auto normal_groups = array(at_normal_groups, normal_floats, static_cast<float*>(nullptr));
+    const auto normal_blocks =
+        array(at_normal_blocks, block_total, static_cast<std::uint32_t*>(nullptr));
 
     for (std::size_t c = 0; c < cage_count; ++c) {
         const Cage& cage = rig.cages[c];
@@ -737,32 +471,33 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
     std::copy(chain_offsets.begin(), chain_offsets.end(), chain_offsets_out.begin());
     std::copy(chain_controls.begin(), chain_controls.end(), chain_controls_out.begin());
     std::copy(runs.begin(), runs.end(), runs_out.begin());
-    std::copy(block_offsets.begin(), block_offsets.end(), block_offsets_out.begin());
-    std::copy(block_slots.begin(), block_slots.end(), block_slots_out.begin());
-#pragma omp parallel for schedule(static) num_threads(threads)
-    for (std::size_t block = 0; block < block_count; ++block) {
-        const std::uint32_t* from = block_slots[block] & detail::stencil_block_bit
-                                        ? stencil_entries.data() + 4 * lanes * block
-                                        : general.data() + general_offsets[block];
-        std::uint32_t* to = fans.data() + block_offsets[block];
-        const std::uint32_t slots = block_slots[block] & detail::block_slot_mask;
-        if (block_slots[block] & detail::uniform_block_bit) {
-            for (std::uint32_t j = 0; j < slots; ++j)
-                to[j] = detail::uniform_entry(from[std::size_t(j) * lanes], block * lanes);
-        } else {
-            std::copy_n(from, std::size_t{slots} * lanes, to);
+
+    // ---- The normal groups: zeros (unused gradient lanes, normals of lanes outside the run),
+    // then each vertex's rest normal in its block's rows. Run by run in parallel, which also
+    // spreads the first touch of the memory.
+    std::copy(block_entries.begin(), block_entries.end(), normal_blocks.begin());
+    // A block's group, and the block's lane in it.
+    const auto group_of = [&](const Run& run, std::size_t block) {
+        const std::uint32_t entry = block_entries[run.first_block + block];
+        return normal_groups.data() +
+               std::size_t{entry >> detail::entry_offset_shift} * detail::group_offset_unit;
+    };
+    const auto lane_of = [&](const Run& run, std::size_t block) {
+        return std::size_t{block_entries[run.first_block + block] & detail::entry_lane_mask};
+    };
+    std::fill(normal_groups.begin(), normal_groups.end(), 0.0f);
+#pragma omp parallel for schedule(dynamic, 1) num_threads(threads)
+    for (std::size_t r = 0; r < runs.size(); ++r) {
+        const Run& run = runs[r];
+        const std::size_t width = chain_width(run.chain);
+        const std::size_t run_base = run.first_vertex - run.first_vertex % lanes;
+        for (std::size_t v = run.first_vertex; v < run.first_vertex + run.vertex_count; ++v) {
+            const std::size_t block = (v - run_base) / lanes;
+            float* const rest = group_of(run, block) + 3 * width * detail::group_blocks +
+                                3 * lanes * lane_of(run, block) + (v - run_base) % lanes;
+            for (int axis = 0; axis < 3; ++axis)
+                rest[std::size_t(axis) * lanes] = rest_normals[v][axis];
         }
-        std::copy_n(coordinates.data() + 3 * lanes * block, 3 * lanes,
-                    normals_out.data() + 3 * lanes * block);
-        std::size_t lo, hi;
-        detail::block_reach(to, block_slots[block], block * lanes, vertex_count, lo, hi);
-        const std::size_t chunk_first =
-            block / detail::deform_chunk_blocks * detail::deform_chunk_blocks * lanes;
-        const std::size_t chunk_end =
-            std::min(vertex_count, chunk_first + detail::deform_chunk_blocks * lanes);
-        reach_out[block] = lo >= chunk_first && hi < chunk_end
-                               ? static_cast<std::uint32_t>(hi - block * lanes)
-                               : detail::foreign_reach;
     }
 
     // ---- Carrying weights M_c: rest MVC of each child cage's vertices in its parent, in
@@ -789,11 +524,12 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
     for (std::size_t v = 0; v < vertex_count; ++v) {
         const Run& run = runs[vertex_run[v]];
         const std::size_t rows = chain_width(run.chain) + 3;
-        const std::size_t i = v - run.first_vertex;
-        const std::size_t at = run.weight_offset + (i / lanes) * rows * lanes + i % lanes;
-        slot[v] = static_cast<std::uint32_t>(at);
+        const std::size_t i = v - (run.first_vertex - run.first_vertex % lanes);
+        const std::size_t block_at = run.weight_offset + (i / lanes) * rows * lanes;
+        slot[v] = static_cast<std::uint32_t>(block_at + i % lanes);
         // A block's first vertex clears the block: padding lanes must read zero.
-        if (i % lanes == 0) std::fill_n(weights.begin() + std::ptrdiff_t(at), rows * lanes, 0.0f);
+        if (i % lanes == 0 || v == run.first_vertex)
+            std::fill_n(weights.begin() + std::ptrdiff_t(block_at), rows * lanes, 0.0f);
     }
 #pragma omp parallel for schedule(static) num_threads(threads)
     for (std::size_t v = 0; v < vertex_count; ++v) {
@@ -849,66 +585,135 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
                                    {level_weights[l].data(), count * cage.vertex_count}, threads);
             row_offset[l + 1] = row_offset[l] + cage.vertex_count;
         }
-        // A bounding sphere of each level's junction (collar included), to skip the far points.
-        std::vector<glm::dvec3> junction_centre(chain.size());
-        std::vector<double> junction_reach(chain.size(), -1.0);
-        for (std::size_t l = 0; l < chain.size(); ++l) {
-            const std::vector<SkeletonPoint>& junction = rig.cages[chain[l]].junction;
-            if (junction.empty() || seam_width <= 0.0f) continue;
-            glm::dvec3 centre(0.0);
-            for (const SkeletonPoint& q : junction)
-                centre += glm::dvec3(q.position) / double(junction.size());
-            double reach = 0.0;
-            for (const SkeletonPoint& q : junction)
-                reach = std::max(reach, glm::distance(centre, glm::dvec3(q.position)) +
-                                            (1.0 + double(seam_width)) * double(q.radius));
-            junction_centre[l] = centre;
-            junction_reach[l] = reach;
-        }
-
-        // W's block for level l: y_l = α_l m_l + M_{l+1}ᵀ y_{l+1}, from the deepest level up
-        // (Horner's scheme for Σ_{j ≥ l} α_j m_j M_j M_{j−1} … M_{l+1}).
+        // The folded weights of the chain at a point p, from its MVC in each level's cage
+        // (level_m(l): #C_l values): W's block for level l is y_l = α_l m_l + M_{l+1}ᵀ y_{l+1},
+        // from the deepest level up (Horner's scheme for Σ_{j ≥ l} α_j m_j M_j M_{j−1} … M_{l+1}).
+        // The shares α of the levels: at each level boundary l the blend is w, raised toward 1
+        // (the parent's deformation) in level l's seam collar; a root cage with a junction (a
+        // branch rig) blends toward the unbound parent, which stays. write(k, W_k) for each of
+        // the chain's controls. y, z, alpha: the caller's scratch.
+        const auto fold = [&](const glm::dvec3& p, const auto& level_m, std::vector<double>& y,
+                              std::vector<double>& z, std::vector<double>& alpha,
+                              const auto& write) {
+            auto proximity = [&](std::size_t l) { return proximity_to(chain[l], p); };
+            double moving = 1.0 - proximity(0);
+            for (std::size_t l = 0; l + 1 < chain.size(); ++l) {
+                const double omega = double(w) + (1.0 - double(w)) * proximity(l + 1);
+                alpha[l] = moving * omega;
+                moving *= 1.0 - omega;
+            }
+            alpha[chain.size() - 1] = moving;
+            for (std::size_t l = chain.size(); l-- > 0;) {
+                const std::size_t n = rig.cages[chain[l]].vertex_count;
+                const auto* m = level_m(l);
+                z.assign(n, 0.0);
+                for (std::size_t j = 0; j < n; ++j)
+                    z[j] = alpha[l] * double(m[j]);
+                if (l + 1 < chain.size()) {
+                    const std::vector<double>& carry_l = carry_double[chain[l + 1]];
+                    const std::size_t child_n = y.size();
+                    for (std::size_t k = 0; k < child_n; ++k)
+                        for (std::size_t j = 0; j < n; ++j)
+                            z[j] += carry_l[k * n + j] * y[k];
+                }
+                for (std::size_t j = 0; j < n; ++j)
+                    write(row_offset[l] + j, z[j]);
+                std::swap(y, z);
+            }
+        };
 #pragma omp parallel num_threads(threads)
         {
             std::vector<double> y, z, alpha(chain.size());
 #pragma omp for schedule(static)
             for (std::size_t i = 0; i < count; ++i) {
                 float* out = weights.data() + slot[members[i]];
-                // The shares α of the levels: at each level boundary l the blend is w, raised
-                // toward 1 (the parent's deformation) in level l's seam collar; a root cage with
-                // a junction (a branch rig) blends toward the unbound parent, which stays.
-                const glm::dvec3 p(mesh.positions[members[i]]);
-                auto proximity = [&](std::size_t l) {
-                    if (junction_reach[l] < 0.0 ||
-                        glm::distance(p, junction_centre[l]) > junction_reach[l])
-                        return 0.0;
-                    return seam_proximity(rig.cages[chain[l]].junction, p, double(seam_width));
+                const auto level_m = [&](std::size_t l) {
+                    return level_weights[l].data() + i * rig.cages[chain[l]].vertex_count;
                 };
-                double moving = 1.0 - proximity(0);
-                for (std::size_t l = 0; l + 1 < chain.size(); ++l) {
-                    const double omega = double(w) + (1.0 - double(w)) * proximity(l + 1);
-                    alpha[l] = moving * omega;
-                    moving *= 1.0 - omega;
-                }
-                alpha[chain.size() - 1] = moving;
-                for (std::size_t l = chain.size(); l-- > 0;) {
-                    const std::size_t n = rig.cages[chain[l]].vertex_count;
-                    const float* m = level_weights[l].data() + i * n;
-                    z.assign(n, 0.0);
-                    for (std::size_t j = 0; j < n; ++j)
-                        z[j] = alpha[l] * double(m[j]);
-                    if (l + 1 < chain.size()) {
-                        const std::vector<double>& carry_l = carry_double[chain[l + 1]];
-                        const std::size_t child_n = y.size();
-                        for (std::size_t k = 0; k < child_n; ++k)
-                            for (std::size_t j = 0; j < n; ++j)
-                                z[j] += carry_l[k * n + j] * y[k];
-                    }
-                    for (std::size_t j = 0; j < n; ++j)
-                        out[(row_offset[l] + j) * lanes] = static_cast<float>(z[j]);
-                    std::swap(y, z);
-                }
+                fold(glm::dvec3(mesh.positions[members[i]]), level_m, y, z, alpha,
+                     [&](std::size_t k, double weight) {
+                         out[k * lanes] = static_cast<float>(weight);
+                     });
             }
+        }
+
+        // ---- The gradient of every folded weight at each block's centroid (the normals'
+        // cofactor map, docs §6): central differences of the same fold, from the same (float)
+        // MVC at p ± h along each axis, h = gradient_step × the chain's smallest cage. The
+        // weights vary over the cages and the collar's blend over parent radii, both far more
+        // than h (the differences' error goes with h²); the float weights' noise (~10⁻⁶ of the
+        // largest) divided by 2h stays near 10⁻³ of a gradient. The step is the one the float
+        // coordinates actually take.
+        const double h = gradient_step * smallest_cage[c];
+        std::vector<float*> sample_out;    // per sample: its lane of its group's gradient rows
+        std::vector<float> sample_points;  // per sample: p + h, p − h along x, then y, then z
+        const auto add_sample = [&](const glm::dvec3& p, float* out) {
+            for (int axis = 0; axis < 3; ++axis)
+                for (double step : {h, -h}) {
+                    glm::dvec3 q = p;
+                    q[axis] += step;
+                    sample_points.insert(sample_points.end(), {float(q.x), float(q.y), float(q.z)});
+                }
+            sample_out.push_back(out);
+        };
+        for (const Run& run : runs) {
+            if (run.chain != c) continue;
+            const std::size_t run_base = run.first_vertex - run.first_vertex % lanes;
+            const std::size_t end = std::size_t{run.first_vertex} + run.vertex_count;
+            for (std::size_t v0 = run_base; v0 < end; v0 += lanes) {
+                const std::size_t from = std::max<std::size_t>(v0, run.first_vertex);
+                const std::size_t to = std::min(v0 + lanes, end);
+                const std::size_t block = (v0 - run_base) / lanes;
+                float* const group = group_of(run, block);
+                if (fine[run.first_block + block]) {
+                    // A fine block: a sample at each vertex, its lane.
+                    for (std::size_t v = from; v < to; ++v)
+                        add_sample(glm::dvec3(mesh.positions[v]), group + (v - v0));
+                    continue;
+                }
+                glm::dvec3 centroid(0.0);
+                for (std::size_t v = from; v < to; ++v)
+                    centroid += glm::dvec3(mesh.positions[v]);
+                add_sample(centroid / double(to - from), group + lane_of(run, block));
+            }
+        }
+        const std::size_t sample_count = sample_out.size();
+        std::vector<std::vector<float>> sample_weights(chain.size());
+        for (std::size_t l = 0; l < chain.size(); ++l) {
+            const Cage& cage = rig.cages[chain[l]];
+            sample_weights[l].resize(6 * sample_count * cage.vertex_count);
+            mean_value_coordinates(sample_points, rig.cage_vertices(chain[l]), cage.triangles,
+                                   sample_weights[l], threads);
+        }
+        const std::size_t width = row_offset[chain.size()];
+#pragma omp parallel num_threads(threads)
+        {
+            std::vector<double> y, z, alpha(chain.size()), plus(width);
+#pragma omp for schedule(static)
+            for (std::size_t s = 0; s < sample_count; ++s)
+                for (std::size_t axis = 0; axis < 3; ++axis) {
+                    const std::size_t point = 6 * s + 2 * axis;  // p + h; p − h is next
+                    const double step = double(sample_points[3 * point + axis]) -
+                                        double(sample_points[3 * (point + 1) + axis]);
+                    // Row 3k + axis of the sample's lane: ∂W_k/∂axis.
+                    float* const out = sample_out[s] + axis * detail::group_blocks;
+                    for (std::size_t side = 0; side < 2; ++side) {
+                        const std::size_t at = point + side;
+                        const auto level_m = [&](std::size_t l) {
+                            return sample_weights[l].data() + at * rig.cages[chain[l]].vertex_count;
+                        };
+                        const glm::dvec3 p(sample_points[3 * at], sample_points[3 * at + 1],
+                                           sample_points[3 * at + 2]);
+                        fold(p, level_m, y, z, alpha, [&](std::size_t k, double weight) {
+                            if (side == 0)
+                                plus[k] = weight;
+                            else
+                                out[3 * k * detail::group_blocks] =
+                                    step > 0.0 ? static_cast<float>((plus[k] - weight) / step)
+                                               : 0.0f;  // coordinates too large to step
+                        });
+                    }
+                }
         }
     }
 
@@ -923,11 +728,8 @@ Result<Binding> BindingBuilder::build(const Mesh& mesh, const CageRig& rig,
     binding.chain_controls_ = chain_controls_out;
     binding.runs_ = runs_out;
     binding.weights_ = weights;
-    binding.normal_block_offsets_ = block_offsets_out;
-    binding.normal_block_slots_ = block_slots_out;
-    binding.fan_entries_ = fans;
-    binding.normal_coordinates_ = normals_out;
-    binding.normal_block_reach_ = reach_out;
+    binding.normal_groups_ = normal_groups;
+    binding.normal_blocks_ = normal_blocks;
     return binding;
 }
 
@@ -946,7 +748,7 @@ std::size_t Binding::vertex_weights(std::uint32_t vertex, std::span<std::uint32_
     if (run->chain == no_chain) return 0;
     const std::uint32_t first = chain_offsets_[run->chain];
     const std::size_t width = chain_offsets_[run->chain + 1] - first;
-    const std::size_t i = vertex - run->first_vertex;
+    const std::size_t i = vertex - (run->first_vertex - run->first_vertex % lanes);
     const float* block = weights_.data() + run->weight_offset + (i / lanes) * (width + 3) * lanes;
     for (std::size_t k = 0; k < width; ++k) {
         controls[k] = chain_controls_[first + k];
@@ -963,7 +765,7 @@ void Binding::rest_position(std::uint32_t vertex, std::span<float, 3> position) 
         1;
     const std::size_t width =
         run->chain == no_chain ? 0 : chain_offsets_[run->chain + 1] - chain_offsets_[run->chain];
-    const std::size_t i = vertex - run->first_vertex;
+    const std::size_t i = vertex - (run->first_vertex - run->first_vertex % lanes);
     const float* block = weights_.data() + run->weight_offset + (i / lanes) * (width + 3) * lanes;
     for (std::size_t axis = 0; axis < 3; ++axis)
         position[axis] = block[(width + axis) * lanes + i % lanes];
@@ -975,9 +777,8 @@ std::size_t Binding::frame_traffic_bytes(bool with_normals) const {
                         cage_rest_.size_bytes() /* the controls, same size */ +
                         3 * sizeof(float) * vertex_count_ /* positions written */;
     if (with_normals)
-        bytes += normal_block_offsets_.size_bytes() + normal_block_slots_.size_bytes() +
-                 fan_entries_.size_bytes() + normal_coordinates_.size_bytes() +
-                 normal_block_reach_.size_bytes() + 3 * sizeof(float) * vertex_count_;
+        bytes += normal_groups_.size_bytes() + normal_blocks_.size_bytes() +
+                 3 * sizeof(float) * vertex_count_;
     return bytes;
 }
 

@@ -1,6 +1,7 @@
 // The per-frame deformer on a ~1M-vertex generated tree: median time per frame against the
-// memory-bandwidth bound measured in the same run (bytes the frame must stream ÷ triad
-// bandwidth). The job is bandwidth-bound by design; the goal is ≤ 1.3× the bound.
+// memory-bandwidth bound measured in the same run (bytes the frame must stream ÷ the bandwidth of
+// a triad run between the frames). The job is bandwidth-bound by design; the goal is ≤ 1.3× the
+// bound.
 // --smoke: a small tree, a few frames.
 
 #include <omp.h>
@@ -51,21 +52,36 @@ double thread_cpu_seconds() {
     return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
 }
 
-// A single-threaded STREAM triad timed by the thread's CPU time, median of `repeats`: the
-// bandwidth to compare a single-threaded frame's CPU time with when other work shares the cores.
-double cpu_time_triad(std::size_t bytes_per_array, int repeats) {
-    const std::size_t n = bytes_per_array / sizeof(float);
-    std::vector<float> a(n, 0.0f), b(n, 1.0f), c(n, 2.0f);
-    std::vector<double> times;
-    for (int r = 0; r <= repeats; ++r) {
-        const double start = thread_cpu_seconds();
-        for (std::size_t i = 0; i < n; ++i)
-            a[i] = b[i] + 0.5f * c[i];
-        if (r > 0) times.push_back(thread_cpu_seconds() - start);  // the first one warms up
-    }
-    if (a[n / 2] != 2.0f) std::exit(1);  // keeps the loop
-    return 3.0 * double(n * sizeof(float)) / bench::median(times);
+double wall_seconds() {
+    timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
 }
+
+// A STREAM triad a[i] = b[i] + s·c[i] over arrays far beyond the caches, run between the frames
+// so that the bound and the frames see the same machine (other tenants come and go): one pass
+// returns its wall time and, for one thread, its CPU time.
+class Triad {
+public:
+    explicit Triad(std::size_t bytes_per_array)
+        : a_(bytes_per_array / sizeof(float), 0.0f), b_(a_.size(), 1.0f), c_(a_.size(), 2.0f) {}
+    double bytes() const { return 3.0 * double(a_.size() * sizeof(float)); }
+    void run(int threads, double& wall, double& cpu) {
+        const double start = wall_seconds(), start_cpu = thread_cpu_seconds();
+        const std::ptrdiff_t n = std::ptrdiff_t(a_.size());
+        float* const a = a_.data();
+        const float *const b = b_.data(), *const c = c_.data();
+#pragma omp parallel for schedule(static) num_threads(threads)
+        for (std::ptrdiff_t i = 0; i < n; ++i)
+            a[i] = b[i] + 0.5f * c[i];
+        wall = wall_seconds() - start;
+        cpu = thread_cpu_seconds() - start_cpu;
+        if (a_[a_.size() / 2] != 2.0f) std::exit(1);  // keeps the loop
+    }
+
+private:
+    std::vector<float> a_, b_, c_;
+};
 
 // Controls of frame f: the trunk cage swaying, every other cage wobbling a little.
 void animate(const Binding& binding, float height, int frame, std::vector<float>& controls) {
@@ -83,8 +99,11 @@ void animate(const Binding& binding, float height, int frame, std::vector<float>
     }
 }
 
+// One rig: frames with normals, frames of positions only and triad passes alternate, `repeats`
+// of each (after one of each to warm up); medians. The bound of a frame is the bytes it must
+// stream ÷ the triad's bandwidth measured between those frames.
 void run_case(const TreeModel& model, const char* label, int depth, int segments, int threads,
-              int repeats, double triad, double cpu_triad = 0.0) {
+              int repeats, Triad& triad) {
     CageRigOptions rig_options;
     rig_options.depth = depth;
     rig_options.segments = segments;
@@ -101,40 +120,55 @@ void run_case(const TreeModel& model, const char* label, int depth, int segments
     const float height = tree_height(model);
     std::vector<float> controls(3 * binding->control_count());
     std::vector<float> positions(3 * binding->vertex_count()), normals(positions.size());
-    int frame = 0;
-    for (bool with_normals : {true, false}) {
-        DeformJob job;
-        job.binding = &*binding;
-        job.controls = controls;
-        job.positions = positions;
-        if (with_normals) job.normals = normals;
-        job.threads = threads;
-        // Wall time, and the CPU time of the frames: on a machine shared with other work a
-        // single-threaded frame's CPU time is what it would take alone (it excludes the time the
-        // thread waits for a core), so the 1-thread case reports both.
-        std::vector<double> cpu_times;
-        const double seconds = bench::median_seconds(repeats, [&] {
-            animate(*binding, height, frame++, controls);
-            const double start = thread_cpu_seconds();
+    std::vector<double> wall[3], cpu[3];  // with normals, positions only, triad
+    for (int frame = 0; frame <= repeats; ++frame) {
+        animate(*binding, height, frame, controls);
+        for (int kind = 0; kind < 2; ++kind) {
+            DeformJob job;
+            job.binding = &*binding;
+            job.controls = controls;
+            job.positions = positions;
+            if (kind == 0) job.normals = normals;
+            job.threads = threads;
+            const double start = wall_seconds(), start_cpu = thread_cpu_seconds();
             if (!job.Run()) std::exit(1);
-            cpu_times.push_back(thread_cpu_seconds() - start);
-        });
+            if (frame == 0) continue;
+            wall[kind].push_back(wall_seconds() - start);
+            cpu[kind].push_back(thread_cpu_seconds() - start_cpu);
+        }
+        double triad_wall = 0.0, triad_cpu = 0.0;
+        triad.run(threads, triad_wall, triad_cpu);
+        if (frame == 0) continue;
+        wall[2].push_back(triad_wall);
+        cpu[2].push_back(triad_cpu);
+    }
+    const std::string name = std::string(label) + " D=" + std::to_string(depth) +
+                             " S=" + std::to_string(segments) + " " + std::to_string(threads) + "T";
+    const double bandwidth = triad.bytes() / bench::median(wall[2]);
+    bench::report(name + ": triad between the frames", bandwidth / 1e9, "GB/s");
+    for (int kind = 0; kind < 2; ++kind) {
+        const bool with_normals = kind == 0;
         const double bytes = double(binding->frame_traffic_bytes(with_normals));
-        const double bound = bytes / triad;
-        const std::string name = std::string(label) + " D=" + std::to_string(depth) +
-                                 " S=" + std::to_string(segments) + " " + std::to_string(threads) +
-                                 "T" + (with_normals ? " pos+normals" : " positions");
-        bench::report(name + ": frame (median)", seconds * 1e3, "ms");
-        bench::report(name + ": bytes per vertex", bytes / double(binding->vertex_count()), "B");
-        bench::report(name + ": bandwidth bound", bound * 1e3, "ms");
-        bench::report(name + ": frame / bound", seconds / bound, "x");
-        if (cpu_triad > 0.0) {
-            const double cpu = bench::median(cpu_times);
-            bench::report(name + ": frame CPU time (median)", cpu * 1e3, "ms");
-            bench::report(name + ": frame CPU time / CPU-time bound", cpu / (bytes / cpu_triad),
-                          "x");
+        const double bound = bytes / bandwidth;
+        const double seconds = bench::median(wall[kind]);
+        const std::string case_name = name + (with_normals ? " pos+normals" : " positions");
+        bench::report(case_name + ": frame (median)", seconds * 1e3, "ms");
+        bench::report(case_name + ": bytes per vertex", bytes / double(binding->vertex_count()),
+                      "B");
+        bench::report(case_name + ": bandwidth bound", bound * 1e3, "ms");
+        bench::report(case_name + ": frame / bound", seconds / bound, "x");
+        if (threads == 1) {
+            // On a machine shared with other work a single-threaded frame's CPU time is what it
+            // would take alone (it excludes the time the thread waits for a core).
+            const double cpu_bandwidth = triad.bytes() / bench::median(cpu[2]);
+            const double frame_cpu = bench::median(cpu[kind]);
+            bench::report(case_name + ": frame CPU time (median)", frame_cpu * 1e3, "ms");
+            bench::report(case_name + ": frame CPU time / CPU-time bound",
+                          frame_cpu / (bytes / cpu_bandwidth), "x");
         }
     }
+    bench::report(name + ": normals' share (median difference)",
+                  (bench::median(wall[0]) - bench::median(wall[1])) * 1e3, "ms");
 }
 
 }  // namespace
@@ -146,20 +180,14 @@ int main(int argc, char** argv) {
     const TreeModel model = generate("apple", target);
     std::printf("apple: %zu vertices, %zu triangles, %zu branches%s\n", model.mesh.vertex_count(),
                 model.mesh.triangle_count(), model.branches.size(), smoke ? " (smoke)" : "");
+    std::printf("load average at the start: %s\n", bench::load_average().c_str());
     // Triad arrays far beyond the caches, as the binding is (tens of MB).
-    const std::size_t triad_bytes = smoke ? (std::size_t{8} << 20) : (std::size_t{64} << 20);
+    Triad triad(smoke ? (std::size_t{8} << 20) : (std::size_t{64} << 20));
     const int threads = omp_get_max_threads();
-    const double triad_before = bench::triad_bandwidth(triad_bytes, threads, smoke ? 3 : 21);
-    bench::report("triad bandwidth (before)", triad_before / 1e9, "GB/s");
-    run_case(model, "apple", 2, 1, threads, repeats, triad_before);
-    const double triad_one = bench::triad_bandwidth(triad_bytes, 1, smoke ? 3 : 21);
-    bench::report("triad bandwidth, 1 thread", triad_one / 1e9, "GB/s");
-    const double triad_cpu = cpu_time_triad(triad_bytes, smoke ? 3 : 21);
-    bench::report("triad bandwidth, 1 thread, by CPU time", triad_cpu / 1e9, "GB/s");
-    run_case(model, "apple", 2, 1, 1, repeats, triad_one, triad_cpu);
-    if (!smoke) run_case(model, "apple", 3, 2, threads, repeats, triad_before);
-    const double triad_after = bench::triad_bandwidth(triad_bytes, threads, smoke ? 3 : 21);
-    bench::report("triad bandwidth (after)", triad_after / 1e9, "GB/s");
-    std::printf("ratios use the triad measured before; machine shared with other builds: noisy\n");
+    run_case(model, "apple", 2, 1, threads, repeats, triad);
+    run_case(model, "apple", 2, 1, 1, repeats, triad);
+    if (!smoke) run_case(model, "apple", 3, 2, threads, repeats, triad);
+    std::printf("load average at the end: %s; machine shared with other work: compare the ratios\n",
+                bench::load_average().c_str());
     return 0;
 }

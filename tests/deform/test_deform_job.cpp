@@ -245,16 +245,61 @@ TEST(DeformJob, AllocatesNothing) {
     EXPECT_GE(allocations.load(), 1);
 }
 
+// At rest the normal map is the identity, and the unit rest normals come back bit for bit; so do
+// the normals of every vertex whose chain of cages does not move (here: all but the subtree of
+// one local cage whose own controls move).
 TEST(DeformJob, NormalsAtRestAreTheRestNormals) {
     const TreeModel model = apple(0.3f);
     const Binding binding = bind(model.mesh, model, 2, 1, 0.2f);
-    const std::vector<float> zero(3 * binding.control_count(), 0.0f);
-    const Frame frame = run(binding, zero, 2);
-    for (std::size_t v = 0; v < model.mesh.vertex_count(); ++v)
+    auto unit = [&](std::size_t v) {
+        const glm::vec3 n = model.mesh.normals[v];
+        return n / glm::length(n);
+    };
+    std::vector<float> controls(3 * binding.control_count(), 0.0f);
+    const Frame frame = run(binding, controls, 2);
+    for (std::size_t v = 0; v < model.mesh.vertex_count(); ++v) {
         ASSERT_LT(glm::distance(at(frame.normals, v), model.mesh.normals[v]), 1e-6f)
             << "vertex " << v;
+        ASSERT_EQ(at(frame.normals, v), unit(v)) << "vertex " << v;
+    }
+    const BoundCage& local = binding.cages()[1];
+    for (std::uint32_t k = 0; k < local.vertex_count; ++k)
+        controls[3 * (local.first_control + k)] = 0.05f * tree_height(model) * float(k % 3);
+    const Frame moved = run(binding, controls, 2);
+    std::size_t still = 0, turned = 0;
+    for (std::size_t v = 0; v < model.mesh.vertex_count(); ++v) {
+        if (at(moved.positions, v) == at(frame.positions, v)) {
+            ++still;
+            ASSERT_EQ(at(moved.normals, v), unit(v)) << "vertex " << v;
+        } else if (angle_degrees(at(moved.normals, v), unit(v)) > 1.0f) {
+            ++turned;
+        }
+    }
+    EXPECT_GT(still, model.mesh.vertex_count() / 2);
+    EXPECT_GT(turned, 0u);  // the local cage's subtree did turn
 }
 
+// The angle between two directions, accurate for small angles too (acos of a float dot
+// product cannot resolve less than ~0.02°).
+float precise_angle_degrees(glm::vec3 a, glm::vec3 b) {
+    const glm::dvec3 u(a), w(b);
+    return float(std::atan2(glm::length(glm::cross(u, w)), glm::dot(u, w)) * 180.0 /
+                 3.14159265358979);
+}
+
+struct Percentiles {
+    float median = 0, p99 = 0, max = 0;
+    std::size_t count = 0;
+};
+Percentiles percentiles(std::vector<float> values) {
+    if (values.empty()) return {};
+    std::sort(values.begin(), values.end());
+    return {values[values.size() / 2], values[values.size() * 99 / 100], values.back(),
+            values.size()};
+}
+
+// A rigid motion of every cage: J = R everywhere, the normals turn by R (to the gradients'
+// accuracy: the weights' gradients reproduce R − I only as well as they are computed).
 TEST(DeformJob, NormalsTurnWithARigidMotion) {
     const TreeModel model = apple(0.3f);
     const Binding binding = bind(model.mesh, model, 3, 1, 0.3f);
@@ -271,11 +316,14 @@ TEST(DeformJob, NormalsTurnWithARigidMotion) {
     }
     controls_from_cage_positions(binding, targets, controls);
     const Frame frame = run(binding, controls, 2);
-    float worst = 0.0f;
+    std::vector<float> errors;
     for (std::size_t v = 0; v < model.mesh.vertex_count(); ++v)
-        worst =
-            std::max(worst, angle_degrees(at(frame.normals, v), rotation * model.mesh.normals[v]));
-    EXPECT_LT(worst, 0.05f);
+        errors.push_back(
+            precise_angle_degrees(at(frame.normals, v), rotation * model.mesh.normals[v]));
+    const Percentiles error = percentiles(errors);
+    std::printf("rigid motion: normal vs R·n: median %.5f°, 99%% %.5f°, max %.5f°\n",
+                double(error.median), double(error.p99), double(error.max));
+    EXPECT_LT(error.max, 0.04f);
 }
 
 // Area-weighted normal of the surface at each vertex, copies of a vertex at the same position
@@ -299,23 +347,28 @@ std::vector<glm::vec3> surface_normals(const Mesh& mesh) {
     return normals;
 }
 
-struct Percentiles {
-    float median = 0, p99 = 0, max = 0;
-    std::size_t count = 0;
-};
-Percentiles percentiles(std::vector<float> values) {
-    if (values.empty()) return {};
-    std::sort(values.begin(), values.end());
-    return {values[values.size() / 2], values[values.size() * 99 / 100], values.back(),
-            values.size()};
+// How far a point is past the surface of a branch's parent, in parent radii: (distance to the
+// junction polyline − radius) / radius, least over its segments (the collar blends over
+// 0 … seam width).
+float radii_past_parent(const std::vector<SkeletonPoint>& junction, glm::vec3 p) {
+    float least = std::numeric_limits<float>::max();
+    for (std::size_t i = 0; i + 1 < junction.size(); ++i) {
+        const glm::vec3 a = junction[i].position, b = junction[i + 1].position;
+        const float t = std::clamp(glm::dot(p - a, b - a) / glm::dot(b - a, b - a), 0.0f, 1.0f);
+        const float r = junction[i].radius + t * (junction[i + 1].radius - junction[i].radius);
+        least = std::min(least, (glm::distance(p, a + t * (b - a)) - r) / r);
+    }
+    return least;
 }
 
 // The reference for a normal under a deformation φ: cof(∇φ)·n. The Jacobian comes from finite
 // differences of the deformed positions of three probe vertices beside each vertex (isolated
-// vertices of the same branch, bound like the others). The surface frame reproduces it where the
-// rest normal is the surface's own normal; where an authored normal leans away from the surface
-// (analytic normals on the open base ring or the tip ring of a three-sided twig), a frame that
-// turns with the surface cannot know how the deformation shears the direction it leans in.
+// vertices of the same branch, bound like the others). The deformer applies the same rule with
+// the weights' gradients of the vertex's block (at the block's centroid, or at the vertex in a
+// fine block): it holds for the rest normals on the surface and for those leaning off it
+// (analytic normals of coarse twigs) alike. The collar rows are the limb vertices in the seam
+// collar's blend (0 to 2 parent radii past the parent's surface), where the blend of two fields
+// turns fastest.
 TEST(DeformJob, NormalsFollowTheCofactorOfTheJacobian) {
     for (const char* which : {"small_tree", "apple"})
         for (float seam_width : {0.0f, 2.0f}) {
@@ -336,6 +389,11 @@ TEST(DeformJob, NormalsFollowTheCofactorOfTheJacobian) {
                     probed.materials.push_back(model.mesh.materials[v]);
                 }
             const Binding binding = bind(probed, model, 2, 2, 0.2f, seam_width);
+            CageRigOptions rig_options;
+            rig_options.depth = 2;
+            rig_options.segments = 2;
+            const Result<CageRig> rig = build_cage_rig(model, rig_options);
+            ASSERT_TRUE(rig) << rig.error().message;
             // A smooth, strong bend: the trunk cage's rings pushed sideways quadratically with
             // height, plus a shear of the first local cage.
             std::vector<float> controls(3 * binding.control_count(), 0.0f);
@@ -351,7 +409,7 @@ TEST(DeformJob, NormalsFollowTheCofactorOfTheJacobian) {
             const Frame frame = run(binding, controls, 2);
 
             const std::vector<glm::vec3> surface = surface_normals(model.mesh);
-            std::vector<float> smooth_errors, leaning_errors, all_errors;
+            std::vector<float> smooth_errors, leaning_errors, all_errors, collar_errors;
             for (std::size_t v = 0; v < n; ++v) {
                 const glm::vec3 x = at(frame.positions, v);
                 glm::vec3 column[3];
@@ -365,10 +423,17 @@ TEST(DeformJob, NormalsFollowTheCofactorOfTheJacobian) {
                 all_errors.push_back(error);
                 (angle_degrees(rest, surface[v]) < 5.0f ? smooth_errors : leaning_errors)
                     .push_back(error);
+                const std::int32_t cage = rig->branch_cage[model.mesh.branch_ids[v]];
+                if (cage > 0 && rig->cages[std::size_t(cage)].junction.size() >= 2) {
+                    const float past = radii_past_parent(rig->cages[std::size_t(cage)].junction,
+                                                         model.mesh.positions[v]);
+                    if (past > 0.0f && past < 2.0f) collar_errors.push_back(error);
+                }
             }
             const Percentiles all = percentiles(all_errors);
             const Percentiles smooth = percentiles(smooth_errors);
             const Percentiles leaning = percentiles(leaning_errors);
+            const Percentiles collar = percentiles(collar_errors);
             std::printf(
                 "%s, seam width %.0f: normal vs cof(J)·n, all %zu vertices: median %.3f°, 99%% "
                 "%.3f°, "
@@ -376,24 +441,27 @@ TEST(DeformJob, NormalsFollowTheCofactorOfTheJacobian) {
                 "  rest normal within 5° of the surface's (%zu): median %.3f°, 99%% %.3f°, max "
                 "%.3f°\n"
                 "  rest normal leaning off the surface (%zu): median %.3f°, 99%% %.3f°, max "
-                "%.3f°\n",
+                "%.3f°\n"
+                "  limb vertices 0-2 parent radii past the parent's surface (%zu): median %.3f°, "
+                "99%% %.3f°, max %.3f°\n",
                 which, double(seam_width), all.count, double(all.median), double(all.p99),
                 double(all.max), smooth.count, double(smooth.median), double(smooth.p99),
                 double(smooth.max), leaning.count, double(leaning.median), double(leaning.p99),
-                double(leaning.max));
-            EXPECT_LT(all.median, 0.5f) << which;
-            // small_tree's one-rings span a fifth of the trunk: its fan normals average the bend
-            // over that much, a discretisation error, not the method's. The generated tree is fine
-            // enough. The seam collar packs the difference of two fields into two radii: steeper
-            // gradients over a one-ring, the worst vertex a few degrees off (the method is checked
-            // without it).
-            if (std::string(which) == "apple") {
-                EXPECT_LT(smooth.p99, 1.0f);
-                if (seam_width == 0.0f) {
-                    EXPECT_LT(smooth.max, 2.5f);
-                }
-                // Leaning normals move with the surface, so they stay near it: within their lean.
-                EXPECT_LT(leaning.p99, 30.0f);
+                double(leaning.max), collar.count, double(collar.median), double(collar.p99),
+                double(collar.max));
+            // Measured: apple 0.000° / 0.07° / 0.73° (3.0° with the collar: the blend turns
+            // within two parent radii), small_tree 0.000° / 0.27° / 0.74°; the reference's own
+            // one-sided finite differences (a thousandth of the height) are part of it. (Before,
+            // with surface frames: apple 0.07° / 17.4° / 31.9°, small_tree 0.22° / 4.3° / 5.2°.)
+            const bool apple_tree = std::string(which) == "apple";
+            EXPECT_LT(all.median, 0.02f) << which;
+            EXPECT_LT(all.p99, 0.5f) << which;
+            EXPECT_LT(all.max, seam_width == 0.0f ? 1.5f : 5.0f) << which;
+            EXPECT_LT(leaning.p99, 0.5f) << which;
+            EXPECT_LT(collar.max, seam_width == 0.0f ? 1.0f : 5.0f) << which;
+            EXPECT_GE(collar.count, 10u) << which;
+            if (apple_tree) {
+                EXPECT_LT(smooth.max, 1.0f);
             }
         }
 }
@@ -488,8 +556,7 @@ Mesh icosphere(int levels) {
 }
 
 // An open tube along z: `sides` vertices per ring plus a UV-seam copy of the first, `rings`
-// rings, quads split along one diagonal, analytic (radial) normals. Inner vertices have 6
-// neighbours (the seam copies welded), the two end rings are open.
+// rings, quads split along one diagonal, analytic (radial) normals.
 Mesh tube(std::uint32_t sides, std::uint32_t rings, float radius, float length) {
     Mesh mesh;
     const std::uint32_t row = sides + 1;
@@ -508,14 +575,6 @@ Mesh tube(std::uint32_t sides, std::uint32_t rings, float radius, float length) 
         }
     mesh.branch_ids.assign(mesh.positions.size(), 0);
     return mesh;
-}
-
-// The angle between two directions, accurate for small angles too (acos of a float dot
-// product cannot resolve less than ~0.02°).
-float precise_angle_degrees(glm::vec3 a, glm::vec3 b) {
-    const glm::dvec3 u(a), w(b);
-    return float(std::atan2(glm::length(glm::cross(u, w)), glm::dot(u, w)) * 180.0 /
-                 3.14159265358979);
 }
 
 // Angles between the deformed normals and cof(A)·n, per vertex; and the largest distance of a
@@ -539,6 +598,8 @@ std::vector<float> affine_normal_errors(const Mesh& mesh, const Binding& binding
     return errors;
 }
 
+// An affine map A of the cage: J = A at every vertex (linear precision), so every normal, end
+// rings included, maps by cof(A) to the gradients' accuracy.
 TEST(DeformJob, NormalsOfAnAffinelyMappedTubeAreExact) {
     const std::uint32_t sides = 24, rings = 40;
     const float length = 6.0f;
@@ -547,32 +608,17 @@ TEST(DeformJob, NormalsOfAnAffinelyMappedTubeAreExact) {
     const glm::mat3 a = anisotropic_map();
     float position_error = 0.0f;
     const std::vector<float> errors = affine_normal_errors(mesh, binding, a, 2, &position_error);
-    // Inner rings: every chord of the four-neighbour stencil lies in the tube's tangent plane
-    // (a ring chord, an axial one, or a diagonal symmetric about the vertex), so the stencil's
-    // normal is the analytic one and maps by cof(A): exact but for the positions' own error,
-    // which turns a chord by at most about 2·error / |chord| (the shortest chord: two axial
-    // steps).
-    const float shortest_chord = 2.0f * length / float(rings - 1);
-    const float bound = 2.0f * (2.0f * position_error / shortest_chord) * 180.0f / 3.14159265f;
-    // The open end rings take their frames from fans, one-sided there: their fan normal leans
-    // off the radial one (by up to half a facet, 7.5°), and the carried normal follows the
-    // surface to within a fraction of that lean.
-    const std::size_t row = sides + 1;
-    float inner = 0.0f, ends = 0.0f, turned = 0.0f;
+    float turned = 0.0f;
     const glm::mat3 cofactor = glm::determinant(a) * glm::transpose(glm::inverse(a));
-    for (std::size_t v = 0; v < mesh.vertex_count(); ++v) {
-        const bool end = v < row || v >= mesh.vertex_count() - row;
-        float& worst = end ? ends : inner;
-        worst = std::max(worst, errors[v]);
+    for (std::size_t v = 0; v < mesh.vertex_count(); ++v)
         turned = std::max(turned, angle_degrees(mesh.normals[v], cofactor * mesh.normals[v]));
-    }
+    const Percentiles error = percentiles(errors);
     std::printf(
-        "tube: positions within %.2g; normal vs cof(A)·n: inner rings max %.5f° (bound "
-        "%.5f°), end rings max %.3f°; the map turns normals by up to %.1f°\n",
-        double(position_error), double(inner), double(bound), double(ends), double(turned));
+        "tube: positions within %.2g; normal vs cof(A)·n: median %.6f°, max %.6f°; the map turns "
+        "normals by up to %.1f°\n",
+        double(position_error), double(error.median), double(error.max), double(turned));
     EXPECT_LT(position_error, 1e-4f);
-    EXPECT_LT(inner, bound) << "positions within " << position_error;
-    EXPECT_LT(ends, 5.0f);
+    EXPECT_LT(error.max, 0.005f);
     EXPECT_GT(turned, 20.0f);  // the map does turn the normals: the test can tell
 }
 
@@ -581,23 +627,11 @@ TEST(DeformJob, NormalsOfAnAffinelyMappedSphereFollowCofactor) {
     const Binding binding = bind_in_box(mesh);
     const glm::mat3 a = anisotropic_map();
     const std::vector<float> errors = affine_normal_errors(mesh, binding, a, 1);
-    // The 12 five-neighbour vertices are irregular: their frames come from fans, and by their
-    // five-fold symmetry the fan normal is the analytic one, so they map exactly (to rounding).
-    float irregular = 0.0f;
-    for (std::size_t v = 0; v < 12; ++v)
-        irregular = std::max(irregular, errors[v]);
-    EXPECT_LT(irregular, 0.02f);
-    // The six-neighbour ones use the stencil: its chords are nearly but not exactly tangent to
-    // the sphere, so the rest normal leans a little off the stencil's and the frame follows it
-    // to within that lean's share of the distortion.
     const Percentiles all = percentiles(errors);
-    std::printf(
-        "icosphere: normal vs cof(A)·n: five-neighbour vertices max %.5f°; all %zu: "
-        "median %.3f°, 99%% %.3f°, max %.3f°\n",
-        double(irregular), all.count, double(all.median), double(all.p99), double(all.max));
-    EXPECT_LT(all.median, 0.3f);
-    EXPECT_LT(all.max, 1.5f);
-    // Any thread count gives the same bits with fan and stencil blocks mixed.
+    std::printf("icosphere: normal vs cof(A)·n, all %zu: median %.6f°, 99%% %.6f°, max %.6f°\n",
+                all.count, double(all.median), double(all.p99), double(all.max));
+    EXPECT_LT(all.max, 0.005f);
+    // Any thread count gives the same bits.
     const std::vector<float> controls = affine_controls(binding, a, {});
     const Frame one = run(binding, controls, 1), three = run(binding, controls, 3);
     EXPECT_EQ(one.normals, three.normals);
@@ -605,11 +639,12 @@ TEST(DeformJob, NormalsOfAnAffinelyMappedSphereFollowCofactor) {
 }
 
 // Every DeformPath on 1 and 2 threads gives the same bits, positions and normals. The plain
-// reference path computes every normal from the finished positions array with the baseline
-// instructions; the best path interleaves positions and normals in batches and moves the data
-// with AVX2. The meshes cover every kind of normal block (four-neighbour stencil and fans, rows
-// at uniform offsets and gathered rows), several chunks of 16384 vertices (blocks that read
-// across a chunk's end), and a last block with fewer than 8 vertices.
+// reference path computes each chunk's normals in a pass of their own after its positions, with
+// the baseline instructions; the best path interleaves positions and normals block by block and
+// moves the data with AVX2. The meshes cover coarse blocks (one gradient per block, the long
+// tube) and fine ones (a gradient per vertex: the apple's collars and coarse twigs), groups
+// that span two chunks of 16384 vertices, runs that start inside a block of 8 (the apple's
+// branches), and a last block with fewer than 8 vertices.
 TEST(DeformJob, EveryPathGivesTheSameBits) {
     const Mesh long_tube = tube(37, 1101, 0.5f, 40.0f);
     ASSERT_GT(long_tube.vertex_count(), 2u * 16384u);

@@ -90,7 +90,7 @@ public:
     void rest_position(std::uint32_t vertex, std::span<float, 3> position) const;
 
     /// Bytes one deformer frame must stream: the packed data it reads once (weights, rest
-    /// positions, and for normals the adjacency and rest normals), the controls, and the
+    /// positions, and for normals the weight gradients and rest normals), the controls, and the
     /// positions (and normals) it writes. Divide by a measured bandwidth for the frame's bound.
     std::size_t frame_traffic_bytes(bool with_normals) const;
     /// Size of the one allocation.
@@ -107,6 +107,7 @@ private:
         std::uint32_t vertex_count;
         std::uint32_t chain;          // deepest cage of the chain, or no_chain (unbound)
         std::uint32_t weight_offset;  // first float of its blocks in weights_
+        std::uint32_t first_block;    // its first block's entry in normal_blocks_
     };
     static constexpr std::uint32_t no_chain = 0xffffffffu;
 
@@ -127,33 +128,31 @@ private:
     std::span<const std::uint32_t> chain_offsets_;   // #cages + 1, into chain_controls_
     std::span<const std::uint32_t> chain_controls_;  // per chain: its control indices, in order
     std::span<const Run> runs_;                      // by first_vertex
-    // Per run, ceil(n / lanes) blocks of (K + 3) rows × lanes floats: the K weight rows (one per
-    // chain control), then rest x, y, z. 64-byte aligned; padding lanes hold zeros.
+    // Per run, its blocks of (K + 3) rows × lanes floats: the K weight rows (one per chain
+    // control), then rest x, y, z. Blocks are aligned to the vertex index: block b of a run that
+    // starts at vertex f holds vertices f − f mod lanes + b·lanes …, the lanes outside the run
+    // holding zeros (so a whole block's output is aligned like the output array). 64-byte aligned.
     std::span<const float> weights_;
-    // Normals, per block of `lanes` consecutive vertices (see fan_normal.hpp): its fan entries
-    // from normal_block_offsets_[block], normal_block_slots_[block] rows of them (the top bit
-    // set for a uniform block, one relative entry per row; else `lanes` absolute entries per
-    // row, padded); and the rest normals as coordinates (tangent, bitangent, normal) in their
-    // rest surface frames, 3 × lanes floats per block (a lane without a frame holds its normal
-    // as it is).
-    std::span<const std::uint32_t> normal_block_offsets_;  // #blocks + 1
-    std::span<const std::uint32_t> normal_block_slots_;    // #blocks
-    std::span<const std::uint32_t> fan_entries_;
-    std::span<const float> normal_coordinates_;
-    // Per block: the last vertex its frames read, less its first vertex, or
-    // detail::foreign_reach when it reads a vertex outside its deformer chunk (so the deformer
-    // computes its normals right after those positions, or after all of them).
-    std::span<const std::uint32_t> normal_block_reach_;
+    // Per run, its blocks in groups of up to detail::group_blocks
+    // (deform/src/detail/normal_groups.hpp): per group, the gradients of the chain's weights at
+    // each block's centroid (3 rows of group_blocks floats per chain control; a fine block's
+    // lanes are its vertices), then each block's rest normals (3 × lanes floats).
+    std::span<const float> normal_groups_;
+    // Per block, by Run::first_block: where its group is, its lane, whether it is fine.
+    std::span<const std::uint32_t> normal_blocks_;
 };
 
 /// Precomputes the weights of every mesh vertex in its chain of cages (the rig's cage for its
 /// branch and all that cage's ancestors) and the carrying weights of every child cage in its
-/// parent, folds equation (1)'s blend and the carrying into them, and packs them with the mesh
-/// adjacency used for normals. `mesh` must be the one the rig was built from (its rest pose).
-/// Errors: w outside [0, 1] or NaN, a seam width outside [0, max_seam_width], a NaN or
-/// infinite vertex or normal, sizes that disagree, a
-/// branch id the rig does not know, a cage that fails validate_cage, a rig whose parents or
-/// layout are inconsistent, a mesh of 2³¹ vertices or more.
+/// parent, folds equation (1)'s blend and the carrying into them, and packs them with what the
+/// normals need: the gradient of every folded weight once per block of Binding::lanes vertices
+/// at its centroid, or per vertex in a seam collar's blend or a block spread far (central
+/// differences of the same fold), and the unit rest normals (the mesh's, or the area-weighted
+/// normals of its triangles where it has none, +Y for a vertex in none). `mesh` must be the one
+/// the rig was built from (its rest pose). Errors: w outside [0, 1] or NaN, a seam width outside
+/// [0, max_seam_width], a NaN or infinite vertex or normal, sizes that disagree, a branch id the
+/// rig does not know, a cage that fails validate_cage, a rig whose parents or layout are
+/// inconsistent, a mesh of 2³¹ vertices or more, packed data past 2³² floats.
 Result<Binding> build_binding(const Mesh& mesh, const CageRig& rig, const BindOptions& options);
 
 /// Absolute positions of all cage vertices for a frame's controls: parents first,

@@ -15,25 +15,25 @@ namespace treecage {
 enum class DeformPath {
     best,      ///< AVX2 when the processor has it (checked once), else portable
     portable,  ///< the baseline build (SSE2 on x86-64)
-    /// portable, and every block's normals from the finished positions array once all positions
-    /// are done (no interleaving): the plain path the others are tested against
+    /// portable, and each chunk's normals in a pass of their own after its positions (not
+    /// interleaved block by block): the plain path the others are tested against
     reference,
 };
 
 /// Deforms a bound mesh for one frame.
 ///
 /// positions[v] = rest(v) + Σ_k W_vk · controls[k] (see binding.hpp for the controls).
-/// normals[v] = the rest normal carried by the vertex's local surface frame: the frame is built
-/// from its incident triangles (area-weighted normal, edge to its first neighbour made
-/// orthogonal), or for a regular vertex (one closed fan of an even number of neighbours) from two
-/// chords through it to four of its neighbours, at rest and deformed, and the rest normal keeps
-/// its coordinates in it. Exact at rest and for rigid motions; keeps authored normals (hard
-/// edges, two-sided leaves, UV-seam copies, analytic tube normals) as they sit relative to the
-/// surface. See docs/cages-and-binding.md for its accuracy against the cofactor of the Jacobian.
+/// normals[v] = normalize(cof(J)·n_rest(v)), the exact rule for normals under a deformation, with
+/// J = I + Σ_k controls[k] ⊗ ∇W_k the Jacobian of the cage map, the weights' gradients taken once
+/// per block of 8 vertices at its centroid (or per vertex where they change fast: seam collars,
+/// coarse blocks). Unit; the unit rest normal bit for bit where the vertex's controls are zero
+/// (at rest); R·n for a rigid motion and cof(A)·n for an affine map of the cages (to the
+/// gradients' accuracy). Keeps authored normals (hard edges, two-sided leaves, UV-seam copies,
+/// analytic tube normals leaning off the mesh) as they sit. See docs/cages-and-binding.md §6 for
+/// the accuracy against finite differences of the deformation.
 ///
-/// Work goes in chunks of 16384 vertices to whichever OpenMP thread is free; in a chunk, the
-/// normals of a batch of 2048 vertices follow as soon as the positions they read are done. The
-/// result is bit-identical for any thread count and any DeformPath.
+/// Work goes in chunks of 16384 vertices to whichever OpenMP thread is free. The result is
+/// bit-identical for any thread count and any DeformPath.
 struct DeformJob {
     const Binding* binding = nullptr;  ///< the precomputed weights; not owned
     /// Per-frame input, binding->control_count() × 3 floats: each cage vertex's displacement
