@@ -171,6 +171,22 @@ struct Stretch {
     // Capsule::outer_radius: outer_count points into outer_points.
     std::uint32_t first_outer = 0, outer_count = 0;
     bool outer_whole = true;  // no edge enters the zone: the parts are the whole edges
+    // The zones of its branch's children that its edges enter: child_zone_count entries of
+    // child_zones from first_child_zone.
+    std::uint32_t first_child_zone = 0, child_zone_count = 0;
+};
+
+// The parts of a parent stretch's edges outside the junction zone of one child branch (at
+// rest): point_count points into outer_points. Against that child, only they can cross.
+struct ChildZone {
+    std::uint32_t child = 0;
+    std::uint32_t first_point = 0, point_count = 0;
+};
+
+// A capsule round the part a0–a1 of another capsule's axis: what holds a set of points.
+struct PartBound {
+    glm::vec3 a0{0.0f}, a1{0.0f};
+    float radius = 0.0f;
 };
 
 // A point on an edge that moves with it: v0 + fraction · (v1 − v0).
@@ -185,10 +201,14 @@ struct TracedRay {
     glm::vec2 span{0.0f, 1.0f};
 };
 
-// A stretch as the grid holds it: what a query tests first, read in order.
+// A stretch as the grid holds it: what a cell's pair test reads, in order. `key` is the
+// stretch's branch when all its edges are of that branch (two such entries with the same key
+// never meet), else a value no branch has.
 struct GridEntry {
     glm::vec3 box_lo{0.0f}, box_hi{0.0f};
-    std::uint32_t stretch = 0, branch = 0;
+    std::uint32_t stretch = 0, key = 0;
+    std::int32_t cell_lo[3] = {0, 0, 0};  // the first cell of its box
+    std::uint32_t padding = 0;
 };
 
 // A stretch's bound in one frame.
@@ -358,8 +378,12 @@ struct CollisionDetector::Impl {
 
     // Broad phase (empty without it).
     std::vector<Stretch> stretches;
-    std::vector<std::uint32_t> stretch_vertices, stretch_anchors, stretch_edges;
+    std::vector<std::uint32_t> stretch_vertices, stretch_edges;
+    // Per stretch, its anchors as indices into its own vertices (stretch_vertices from
+    // first_vertex): the lower ones first.
+    std::vector<std::uint32_t> stretch_anchors;
     std::vector<EdgePoint> outer_points;
+    std::vector<ChildZone> child_zones;
     std::vector<Capsule> capsules;         // per stretch, this frame's
     std::vector<Edge> slot_edges;          // the edges in stretch order (stretch_edges' order)
     std::vector<glm::vec2> slot_junction;  // per slot: junction_span() in its own branch's zone
@@ -371,13 +395,20 @@ struct CollisionDetector::Impl {
     float cell_size = 1.0f;              // the grid's, at rest (doubled in a frame that needs it)
     std::vector<std::uint32_t> buckets;  // cell capacity + 1 offsets into grid
     std::vector<GridEntry> grid;         // by cell
-    std::vector<std::uint32_t> order;    // the stretches in the order of their first cell
     std::int32_t grid_last[3] = {0, 0, 0};  // this frame's last cell on each axis
     std::uint32_t grid_nx = 1, grid_ny = 1;
-    std::vector<std::uint32_t> fill;    // per cell, while filling
-    std::vector<std::uint32_t> stamps;  // per thread × stretch: the last query that met it
-    std::uint32_t query_serial = 0;     // grows by the stretch count every frame
-    float frame_scale = 0.0f;           // largest |coordinate| of the frame [m]
+    std::size_t grid_cells = 0;       // this frame's cells
+    std::vector<std::uint32_t> fill;  // per cell, while filling
+    // This frame's candidate pairs: per thread, the pairs (a << 32 | b) its cells found whose
+    // capsules meet, a the stretch whose edges meet b's capsule (grown, never shrunk); then by
+    // stretch (partner_first: #stretches + 1 offsets into partners) and the stretches that have
+    // any (active).
+    std::vector<std::vector<std::uint64_t>> thread_pairs;
+    std::vector<std::uint32_t> partner_first, partners, active;
+    float frame_scale = 0.0f;                  // largest |coordinate| of the frame [m]
+    glm::vec3 frame_lo{0.0f}, frame_hi{0.0f};  // the frame's vertices' bounds [m]
+    glm::vec3 grid_origin{0.0f};               // this frame's grid: its first cell's corner
+    float grid_inverse = 1.0f;                 // 1 / its cell size
 
     ~Impl() {
         if (geometry) rtcReleaseGeometry(geometry);
@@ -388,12 +419,28 @@ struct CollisionDetector::Impl {
     Status take_device_error(const char* what) { return errors.take(what); }
 
     void build_stretches(const TreeModel& model, std::span<const std::uint64_t> edge_keys);
-    void bound_stretch(std::size_t i, const float* p, float pad);
-    void build_grid();
+    std::size_t bound_stretch(std::size_t i, const float* p, float pad);
+    // The grid: its cells for this frame's bounds (plan_grid, before the capsules), a capsule's
+    // cells (place: returns how many), then the entries (build_grid, given their count).
+    void plan_grid();
+    std::size_t place(Capsule& c) const;
+    void build_grid(std::size_t entries);
+    PartBound bound_points(const Capsule& c, std::uint32_t first, std::uint32_t count,
+                           const float* p, float pad) const;
+    bool may_meet(std::uint32_t a, std::uint32_t b, const float* p) const;
     glm::vec2 junction_span(std::uint32_t v0, std::uint32_t v1, std::size_t child) const;
     bool inside_junction(const Stretch& s, std::size_t child) const;
-    void find_spans(std::uint32_t stretch, int thread, const float* p);
-    void meet(const Stretch& s, std::uint32_t stretch, std::uint32_t other, const float* p);
+    void find_pairs(std::size_t first_cell, std::size_t end_cell, const float* p,
+                    std::vector<std::uint64_t>& out);
+    void collect_partners();
+    void find_spans(std::uint32_t stretch, const float* p);
+    // A block of one stretch's edges (from slot first_slot) at the frame's positions.
+    struct EdgeBlock {
+        static constexpr std::uint32_t capacity = 128;
+        std::uint32_t first_slot = 0, count = 0;
+        float p0[3][capacity], p1[3][capacity];  // the ends, by axis
+    };
+    void meet(const Stretch& s, std::uint32_t other, const EdgeBlock& block);
     bool trace(std::size_t e, glm::vec2 span, const float* p);
     std::atomic<std::uint64_t> lost{0};  // crossings beyond max_hits_per_ray this frame
     std::vector<TracedRay> traced_rays;  // the rays the last check traced, any order
@@ -691,7 +738,9 @@ void CollisionDetector::Impl::build_stretches(const TreeModel& model,
             for (int upper = 0; upper < 2; ++upper)
                 for (std::size_t a = 0; a < anchors.size(); ++a)
                     if ((anchor_s[a] > middle) == (upper == 1)) {
-                        stretch_anchors.push_back(anchors[a]);
+                        stretch_anchors.push_back(static_cast<std::uint32_t>(
+                            std::lower_bound(members.begin(), members.end(), anchors[a]) -
+                            members.begin()));
                         if (upper == 0) ++stretch.lower_count;
                     }
             stretches.push_back(stretch);
@@ -744,8 +793,12 @@ void CollisionDetector::Impl::build_stretches(const TreeModel& model,
     buckets.assign(cell_capacity + 1, 0);
     fill.assign(cell_capacity + 1, 0);
     grid.resize(16 * stretches.size() + 64);
-    order.resize(stretches.size());
-    stamps.assign(static_cast<std::size_t>(threads) * stretches.size(), 0);
+    thread_pairs.resize(static_cast<std::size_t>(threads));
+    for (std::vector<std::uint64_t>& pairs : thread_pairs)
+        pairs.reserve(2 * stretches.size() + 256);
+    partner_first.assign(stretches.size() + 1, 0);
+    partners.reserve(4 * stretches.size() + 256);
+    active.reserve(stretches.size());
     spans.assign(edges.size(), glm::vec2(1.0f, 0.0f));
     slot_edges.resize(edges.size());
     slot_junction.assign(edges.size(), glm::vec2(1.0f, 0.0f));
@@ -768,46 +821,72 @@ void CollisionDetector::Impl::build_stretches(const TreeModel& model,
         }
     }
     zone_first[edges.size()] = static_cast<std::uint32_t>(zones.size());
+    // The ends of the parts of an edge outside a zone (j: its junction_span() there), into
+    // outer_points: an edge's own end once per stretch (`ends`), a point inside the edge always.
     std::vector<std::uint32_t> ends;
+    const auto add_parts = [&](const Edge& edge, glm::vec2 j) {
+        const auto add = [&](float a, float b) {
+            for (const float f : {a, b}) {
+                if (f == 0.0f || f == 1.0f) {
+                    const std::uint32_t v = f == 0.0f ? edge.v0 : edge.v1;
+                    if (std::find(ends.begin(), ends.end(), v) != ends.end()) continue;
+                    ends.push_back(v);
+                    outer_points.push_back({v, v, 0.0f});
+                } else {
+                    outer_points.push_back({edge.v0, edge.v1, f});
+                }
+            }
+        };
+        if (!(j.x <= j.y)) {
+            add(0.0f, 1.0f);
+        } else if (j.x <= 0.0f) {
+            if (j.y < 1.0f) add(j.y, 1.0f);
+        } else if (j.y >= 1.0f) {
+            add(0.0f, j.x);
+        } else {
+            add(0.0f, j.x);
+            add(j.y, 1.0f);
+        }
+    };
     for (Stretch& stretch : stretches) {
         stretch.inside_own_junction =
             tags.parent[stretch.branch] >= 0 && inside_junction(stretch, stretch.branch);
-        // The ends of the parts of its edges outside the zone (shrunk as junction_span is).
+        const std::uint32_t end = stretch.first_edge + stretch.edge_count;
+        // Against each child whose zone its edges enter: the parts outside that zone.
+        stretch.first_child_zone = static_cast<std::uint32_t>(child_zones.size());
+        if (stretch.homogeneous)
+            for (const std::uint32_t c : children[stretch.branch]) {
+                bool enters = false;
+                for (std::uint32_t k = stretch.first_edge; k < end && !enters; ++k)
+                    for (std::uint32_t z = zone_first[k]; z < zone_first[k + 1]; ++z)
+                        enters |= zones[z].first == c;
+                if (!enters) continue;
+                ChildZone zone;
+                zone.child = c;
+                zone.first_point = static_cast<std::uint32_t>(outer_points.size());
+                ends.clear();
+                for (std::uint32_t k = stretch.first_edge; k < end; ++k) {
+                    glm::vec2 j(1.0f, 0.0f);
+                    for (std::uint32_t z = zone_first[k]; z < zone_first[k + 1]; ++z)
+                        if (zones[z].first == c) j = zones[z].second;
+                    add_parts(slot_edges[k], j);
+                }
+                zone.point_count =
+                    static_cast<std::uint32_t>(outer_points.size()) - zone.first_point;
+                child_zones.push_back(zone);
+            }
+        stretch.child_zone_count =
+            static_cast<std::uint32_t>(child_zones.size()) - stretch.first_child_zone;
+        // The parts of its edges outside its own zone (shrunk as junction_span is).
         stretch.first_outer = static_cast<std::uint32_t>(outer_points.size());
         if (tags.parent[stretch.branch] < 0 || !stretch.homogeneous) continue;
-        const std::uint32_t end = stretch.first_edge + stretch.edge_count;
         stretch.outer_whole = true;  // no edge enters the zone: the parts are the edges
         for (std::uint32_t k = stretch.first_edge; k < end; ++k)
             if (slot_junction[k].x <= slot_junction[k].y) stretch.outer_whole = false;
         if (stretch.outer_whole) continue;
         ends.clear();
-        for (std::uint32_t k = stretch.first_edge; k < end; ++k) {
-            const Edge& edge = slot_edges[k];
-            const glm::vec2 j = slot_junction[k];
-            const auto add = [&](float a, float b) {
-                // An edge's own end once per stretch; a point inside the edge always.
-                for (const float f : {a, b}) {
-                    if (f == 0.0f || f == 1.0f) {
-                        const std::uint32_t v = f == 0.0f ? edge.v0 : edge.v1;
-                        if (std::find(ends.begin(), ends.end(), v) != ends.end()) continue;
-                        ends.push_back(v);
-                        outer_points.push_back({v, v, 0.0f});
-                    } else {
-                        outer_points.push_back({edge.v0, edge.v1, f});
-                    }
-                }
-            };
-            if (!(j.x <= j.y)) {
-                add(0.0f, 1.0f);
-            } else if (j.x <= 0.0f) {
-                if (j.y < 1.0f) add(j.y, 1.0f);
-            } else if (j.y >= 1.0f) {
-                add(0.0f, j.x);
-            } else {
-                add(0.0f, j.x);
-                add(j.y, 1.0f);
-            }
-        }
+        for (std::uint32_t k = stretch.first_edge; k < end; ++k)
+            add_parts(slot_edges[k], slot_junction[k]);
         stretch.outer_count = static_cast<std::uint32_t>(outer_points.size()) - stretch.first_outer;
     }
     for (std::size_t i = 0; i < stretches.size(); ++i)
@@ -816,13 +895,27 @@ void CollisionDetector::Impl::build_stretches(const TreeModel& model,
 
 // Stretch i's capsule: the axis from the mean of its lower anchors to the mean of its upper
 // ones, the radius its vertices' largest distance from that axis, padded for rounding.
-void CollisionDetector::Impl::bound_stretch(std::size_t i, const float* p, float pad) {
+std::size_t CollisionDetector::Impl::bound_stretch(std::size_t i, const float* p, float pad) {
     const Stretch& s = stretches[i];
+    // Its vertices, read once into columns (a stretch of a generated tube has a few dozen).
+    constexpr std::uint32_t local_capacity = 128;
+    float x[local_capacity], y[local_capacity], z[local_capacity];
+    const std::uint32_t n = s.vertex_count;
+    const bool gathered = n <= local_capacity;
+    if (gathered)
+        for (std::uint32_t k = 0; k < n; ++k) {
+            const float* v = p + 3 * std::size_t{stretch_vertices[s.first_vertex + k]};
+            x[k] = v[0], y[k] = v[1], z[k] = v[2];
+        }
+    const auto vertex = [&](std::uint32_t k) {
+        return gathered ? glm::vec3(x[k], y[k], z[k])
+                        : load3(p + 3 * std::size_t{stretch_vertices[s.first_vertex + k]});
+    };
     glm::vec3 lower(0.0f), upper(0.0f);
-    for (std::uint32_t k = 0; k < s.anchor_count; ++k) {
-        const glm::vec3 v = load3(p + 3 * std::size_t{stretch_anchors[s.first_anchor + k]});
-        (k < s.lower_count ? lower : upper) += v;
-    }
+    for (std::uint32_t k = 0; k < s.lower_count; ++k)
+        lower += vertex(stretch_anchors[s.first_anchor + k]);
+    for (std::uint32_t k = s.lower_count; k < s.anchor_count; ++k)
+        upper += vertex(stretch_anchors[s.first_anchor + k]);
     const std::uint32_t upper_count = s.anchor_count - s.lower_count;
     if (s.lower_count == 0 || upper_count == 0) {
         lower = upper = (lower + upper) / static_cast<float>(std::max(s.anchor_count, 1u));
@@ -833,12 +926,26 @@ void CollisionDetector::Impl::bound_stretch(std::size_t i, const float* p, float
     const glm::vec3 axis = upper - lower;
     const float axis2 = glm::dot(axis, axis);
     const float inverse = axis2 > 0.0f ? 1.0f / axis2 : 0.0f;
+    // The largest squared distance of a vertex from the axis, four or eight at a time.
     float radius2 = 0.0f;
-    for (std::uint32_t k = 0; k < s.vertex_count; ++k) {
-        const glm::vec3 v = load3(p + 3 * std::size_t{stretch_vertices[s.first_vertex + k]});
-        const float t = std::clamp(glm::dot(v - lower, axis) * inverse, 0.0f, 1.0f);
-        const glm::vec3 gap = v - (lower + t * axis);
-        radius2 = std::max(radius2, glm::dot(gap, gap));
+    if (gathered) {
+#pragma omp simd reduction(max : radius2)
+        for (std::uint32_t k = 0; k < n; ++k) {
+            const float dx = x[k] - lower.x, dy = y[k] - lower.y, dz = z[k] - lower.z;
+            float t = (dx * axis.x + dy * axis.y + dz * axis.z) * inverse;
+            t = t < 0.0f ? 0.0f : t;
+            t = t > 1.0f ? 1.0f : t;
+            const float gx = dx - t * axis.x, gy = dy - t * axis.y, gz = dz - t * axis.z;
+            const float d2 = gx * gx + gy * gy + gz * gz;
+            radius2 = radius2 > d2 ? radius2 : d2;
+        }
+    } else {
+        for (std::uint32_t k = 0; k < n; ++k) {
+            const glm::vec3 d = vertex(k) - lower;
+            const float t = std::clamp(glm::dot(d, axis) * inverse, 0.0f, 1.0f);
+            const glm::vec3 gap = d - t * axis;
+            radius2 = std::max(radius2, glm::dot(gap, gap));
+        }
     }
     Capsule& c = capsules[i];
     c.a0 = lower;
@@ -848,61 +955,88 @@ void CollisionDetector::Impl::bound_stretch(std::size_t i, const float* p, float
     c.outer_a0 = lower;
     c.outer_a1 = upper;
     if (!s.outer_whole) {
-        float outer2 = 0.0f, t_lo = 1.0f, t_hi = 0.0f;
-        for (std::uint32_t k = 0; k < s.outer_count; ++k) {
-            const EdgePoint& e = outer_points[s.first_outer + k];
-            const glm::vec3 a = load3(p + 3 * std::size_t{e.v0});
-            const glm::vec3 v = a + e.fraction * (load3(p + 3 * std::size_t{e.v1}) - a);
-            const float t = std::clamp(glm::dot(v - lower, axis) * inverse, 0.0f, 1.0f);
-            const glm::vec3 gap = v - (lower + t * axis);
-            outer2 = std::max(outer2, glm::dot(gap, gap));
-            t_lo = std::min(t_lo, t), t_hi = std::max(t_hi, t);
-        }
-        // Each point is within outer_radius of its own place on the axis, which lies in
-        // [t_lo, t_hi]; the ends are rounded, and so padded.
-        c.outer_radius = std::sqrt(outer2) * (1.0f + 1e-5f) + 2.0f * pad;
-        if (t_lo <= t_hi) {
-            c.outer_a0 = lower + t_lo * axis;
-            c.outer_a1 = lower + t_hi * axis;
-        } else {
-            c.outer_a0 = c.outer_a1 = lower;  // no part outside: nothing to meet
-        }
+        const PartBound outer = bound_points(c, s.first_outer, s.outer_count, p, pad);
+        c.outer_radius = outer.radius;
+        c.outer_a0 = outer.a0;
+        c.outer_a1 = outer.a1;
     }
     c.box_lo = glm::min(lower, upper) - c.radius;
     c.box_hi = glm::max(lower, upper) + c.radius;
+    return place(c);
 }
 
-// The capsules' boxes into a uniform grid over their bounds (cells in x-fastest order, so that
-// neighbouring cells lie together in memory), and the stretches in the order of their first
-// cell, the order the queries go in. The cell size doubles until the frame fits the buffers.
-void CollisionDetector::Impl::build_grid() {
-    glm::vec3 lo(std::numeric_limits<float>::max()), hi(-std::numeric_limits<float>::max());
-    for (const Capsule& c : capsules) {
-        lo = glm::min(lo, c.box_lo);
-        hi = glm::max(hi, c.box_hi);
+// A capsule round the `count` points of outer_points from `first` at the frame's positions: round
+// the part of c's axis they project to, its radius their largest distance from it, padded for
+// rounding (each point is within that radius of its own place on the axis, and the ends are
+// rounded). No points: a point capsule at the axis's start, of radius 2·pad.
+PartBound CollisionDetector::Impl::bound_points(const Capsule& c, std::uint32_t first,
+                                                std::uint32_t count, const float* p,
+                                                float pad) const {
+    const glm::vec3 axis = c.a1 - c.a0;
+    const float axis2 = glm::dot(axis, axis);
+    const float inverse = axis2 > 0.0f ? 1.0f / axis2 : 0.0f;
+    float outer2 = 0.0f, t_lo = 1.0f, t_hi = 0.0f;
+    for (std::uint32_t k = 0; k < count; ++k) {
+        const EdgePoint& e = outer_points[first + k];
+        const glm::vec3 a = load3(p + 3 * std::size_t{e.v0});
+        const glm::vec3 v = a + e.fraction * (load3(p + 3 * std::size_t{e.v1}) - a);
+        const float t = std::clamp(glm::dot(v - c.a0, axis) * inverse, 0.0f, 1.0f);
+        const glm::vec3 gap = v - (c.a0 + t * axis);
+        outer2 = std::max(outer2, glm::dot(gap, gap));
+        t_lo = std::min(t_lo, t), t_hi = std::max(t_hi, t);
     }
+    PartBound bound;
+    bound.radius = std::sqrt(outer2) * (1.0f + 1e-5f) + 2.0f * pad;
+    if (t_lo <= t_hi) {
+        bound.a0 = c.a0 + t_lo * axis;
+        bound.a1 = c.a0 + t_hi * axis;
+    } else {
+        bound.a0 = bound.a1 = c.a0;  // no part: nothing to meet
+    }
+    return bound;
+}
+
+// This frame's grid: a uniform grid over the vertices' bounds (update_scene() found them),
+// cells of the rest pose's size, doubled until they fit the buffers; cells in x-fastest order,
+// so that neighbouring cells lie together in memory. A capsule's box reaching past the bounds
+// is clamped to the border cells, which keeps every pair of overlapping boxes in a common cell.
+void CollisionDetector::Impl::plan_grid() {
     const double cells_available = double(buckets.size() - 1);
-    float size = cell_size;
-    for (;;) {
-        const float inverse = std::isfinite(size) ? 1.0f / size : 0.0f;
+    grid_origin = frame_lo;
+    for (float size = cell_size;; size *= 2.0f) {
+        grid_inverse = std::isfinite(size) ? 1.0f / size : 0.0f;
         double cells = 1.0;
         for (int axis = 0; axis < 3; ++axis) {
-            grid_last[axis] = cell_of(hi[axis], lo[axis], inverse, 1 << 20);
+            grid_last[axis] = cell_of(frame_hi[axis], frame_lo[axis], grid_inverse, 1 << 20);
             cells *= double(grid_last[axis]) + 1.0;
         }
-        double entries = 0.0;
-        if (cells <= cells_available)
-            for (Capsule& c : capsules) {
-                double n = 1.0;
-                for (int axis = 0; axis < 3; ++axis) {
-                    c.cell_lo[axis] = cell_of(c.box_lo[axis], lo[axis], inverse, grid_last[axis]);
-                    c.cell_hi[axis] = cell_of(c.box_hi[axis], lo[axis], inverse, grid_last[axis]);
-                    n *= double(c.cell_hi[axis]) - double(c.cell_lo[axis]) + 1.0;
-                }
-                entries += n;
-            }
-        if ((cells <= cells_available && entries <= double(grid.size())) || inverse == 0.0f) break;
-        size *= 2.0f;
+        if (cells <= cells_available || grid_inverse == 0.0f) break;
+    }
+}
+
+// The cells of capsule c's box (c.cell_lo, c.cell_hi); returns how many.
+std::size_t CollisionDetector::Impl::place(Capsule& c) const {
+    std::size_t n = 1;
+    for (int axis = 0; axis < 3; ++axis) {
+        c.cell_lo[axis] = cell_of(c.box_lo[axis], grid_origin[axis], grid_inverse, grid_last[axis]);
+        c.cell_hi[axis] = cell_of(c.box_hi[axis], grid_origin[axis], grid_inverse, grid_last[axis]);
+        n *= std::size_t(c.cell_hi[axis] - c.cell_lo[axis]) + 1;
+    }
+    return n;
+}
+
+// The capsules' boxes into the grid's cells (`entries` of them in all, by place()).
+void CollisionDetector::Impl::build_grid(std::size_t entries) {
+    // Rarely (a frame whose capsules are much larger than at rest) the entries do not fit:
+    // larger cells until they do.
+    for (float size = 2.0f / grid_inverse; entries > grid.size() && grid_inverse > 0.0f;
+         size *= 2.0f) {
+        grid_inverse = std::isfinite(size) ? 1.0f / size : 0.0f;
+        for (int axis = 0; axis < 3; ++axis)
+            grid_last[axis] = cell_of(frame_hi[axis], frame_lo[axis], grid_inverse, 1 << 20);
+        entries = 0;
+        for (Capsule& c : capsules)
+            entries += place(c);
     }
     const auto nx = std::uint32_t(grid_last[0]) + 1, ny = std::uint32_t(grid_last[1]) + 1;
     grid_nx = nx;
@@ -910,37 +1044,121 @@ void CollisionDetector::Impl::build_grid() {
     const auto cell = [&](std::int32_t i, std::int32_t j, std::int32_t k) {
         return (std::uint32_t(k) * ny + std::uint32_t(j)) * nx + std::uint32_t(i);
     };
-    const std::size_t used = std::size_t{nx} * ny * (std::size_t(grid_last[2]) + 1) + 1;
+    grid_cells = std::size_t{nx} * ny * (std::size_t(grid_last[2]) + 1);
+    const std::size_t used = grid_cells + 1;
     std::fill(buckets.begin(), buckets.begin() + static_cast<std::ptrdiff_t>(used), 0u);
-    std::fill(fill.begin(), fill.begin() + static_cast<std::ptrdiff_t>(used), 0u);
-    for (const Capsule& c : capsules) {
-        ++fill[cell(c.cell_lo[0], c.cell_lo[1], c.cell_lo[2]) + 1];
+    for (const Capsule& c : capsules)
         for (std::int32_t k = c.cell_lo[2]; k <= c.cell_hi[2]; ++k)
             for (std::int32_t j = c.cell_lo[1]; j <= c.cell_hi[1]; ++j)
                 for (std::int32_t i = c.cell_lo[0]; i <= c.cell_hi[0]; ++i)
                     ++buckets[cell(i, j, k) + 1];
-    }
-    for (std::size_t b = 1; b < used; ++b) {
+    for (std::size_t b = 1; b < used; ++b)
         buckets[b] += buckets[b - 1];
-        fill[b] += fill[b - 1];
-    }
-    // The query order (a counting sort by first cell), then the entries; `fill` ends up as
-    // each cell's end in `grid`, so it is restored from `buckets` as it goes.
-    for (std::size_t s = 0; s < capsules.size(); ++s) {
-        const Capsule& c = capsules[s];
-        order[fill[cell(c.cell_lo[0], c.cell_lo[1], c.cell_lo[2])]++] =
-            static_cast<std::uint32_t>(s);
-    }
     std::copy(buckets.begin(), buckets.begin() + static_cast<std::ptrdiff_t>(used), fill.begin());
     for (std::size_t s = 0; s < capsules.size(); ++s) {
         const Capsule& c = capsules[s];
-        const GridEntry entry{c.box_lo, c.box_hi, static_cast<std::uint32_t>(s),
-                              stretches[s].branch};
+        const Stretch& stretch = stretches[s];
+        GridEntry entry;
+        entry.box_lo = c.box_lo;
+        entry.box_hi = c.box_hi;
+        entry.stretch = static_cast<std::uint32_t>(s);
+        entry.key = stretch.homogeneous ? stretch.branch
+                                        : (std::uint32_t{1} << 31) | static_cast<std::uint32_t>(s);
+        std::copy(c.cell_lo, c.cell_lo + 3, entry.cell_lo);
         for (std::int32_t k = c.cell_lo[2]; k <= c.cell_hi[2]; ++k)
             for (std::int32_t j = c.cell_lo[1]; j <= c.cell_hi[1]; ++j)
                 for (std::int32_t i = c.cell_lo[0]; i <= c.cell_hi[0]; ++i)
                     grid[fill[cell(i, j, k)]++] = entry;
     }
+}
+
+// The pairs of stretches whose capsules meet, from the grid's cells [first_cell, end_cell):
+// two entries of one cell whose boxes overlap, counted in the first cell both boxes cover (so
+// each pair once), of different branches unless one of them has edges of another, and whose
+// axes come within the two radii. Each pair goes into `out` both ways round.
+void CollisionDetector::Impl::find_pairs(std::size_t first_cell, std::size_t end_cell,
+                                         const float* p, std::vector<std::uint64_t>& out) {
+    for (std::size_t c = first_cell; c < end_cell; ++c) {
+        const auto i = static_cast<std::int32_t>(c % grid_nx);
+        const auto j = static_cast<std::int32_t>((c / grid_nx) % grid_ny);
+        const auto k = static_cast<std::int32_t>(c / (std::size_t{grid_nx} * grid_ny));
+        const std::uint32_t first = buckets[c], last = buckets[c + 1];
+        for (std::uint32_t at = first; at + 1 < last; ++at) {
+            const GridEntry& x = grid[at];
+            for (std::uint32_t other = at + 1; other < last; ++other) {
+                const GridEntry& y = grid[other];
+                if (x.key == y.key || x.box_hi.x < y.box_lo.x || y.box_hi.x < x.box_lo.x ||
+                    x.box_hi.y < y.box_lo.y || y.box_hi.y < x.box_lo.y || x.box_hi.z < y.box_lo.z ||
+                    y.box_hi.z < x.box_lo.z)
+                    continue;
+                if (std::max(x.cell_lo[0], y.cell_lo[0]) != i ||
+                    std::max(x.cell_lo[1], y.cell_lo[1]) != j ||
+                    std::max(x.cell_lo[2], y.cell_lo[2]) != k)
+                    continue;  // counted in another cell
+                const Capsule &a = capsules[x.stretch], &b = capsules[y.stretch];
+                const double reach = double(a.radius) + double(b.radius);
+                if (segment_distance2(a.a0, a.a1, b.a0, b.a1) > reach * reach) continue;
+                if (may_meet(x.stretch, y.stretch, p))
+                    out.push_back(std::uint64_t{x.stretch} << 32 | y.stretch);
+                if (may_meet(y.stretch, x.stretch, p))
+                    out.push_back(std::uint64_t{y.stretch} << 32 | x.stretch);
+            }
+        }
+    }
+}
+
+// Whether stretch a's edges may cross stretch b's triangles, their capsules meeting: not if b
+// is of a's branch or the two cross at rest, nor if a is a child of b's branch whose edges'
+// parts outside its junction zone (Capsule::outer_radius) keep clear of b, or a stretch of
+// b's parent whose edges' parts outside b's zone (ChildZone) do. A stretch with edges of
+// another branch is left to meet(), edge by edge.
+bool CollisionDetector::Impl::may_meet(std::uint32_t a, std::uint32_t b, const float* p) const {
+    const Stretch &s = stretches[a], &t = stretches[b];
+    if (!s.homogeneous) return true;
+    if (t.branch == s.branch || tags.rest_pair(s.branch, t.branch)) return false;
+    const Capsule &mine = capsules[a], &theirs = capsules[b];
+    if (tags.parent[s.branch] == static_cast<std::int32_t>(t.branch)) {
+        if (s.inside_own_junction) return false;
+        const double outer = double(mine.outer_radius) + double(theirs.radius);
+        return segment_distance2(mine.outer_a0, mine.outer_a1, theirs.a0, theirs.a1) <=
+               outer * outer;
+    }
+    if (tags.parent[t.branch] == static_cast<std::int32_t>(s.branch)) {
+        const std::uint32_t end = s.first_child_zone + s.child_zone_count;
+        for (std::uint32_t z = s.first_child_zone; z < end; ++z) {
+            const ChildZone& zone = child_zones[z];
+            if (zone.child != t.branch) continue;
+            const PartBound outer = bound_points(mine, zone.first_point, zone.point_count, p,
+                                                 1e-5f * frame_scale + 1e-7f);
+            const double reach = double(outer.radius) + double(theirs.radius);
+            return segment_distance2(outer.a0, outer.a1, theirs.a0, theirs.a1) <= reach * reach;
+        }
+    }
+    return true;
+}
+
+// The threads' pairs by stretch (partner_first, partners), and the stretches with any.
+void CollisionDetector::Impl::collect_partners() {
+    std::fill(partner_first.begin(), partner_first.end(), 0u);
+    std::size_t total = 0;
+    for (const std::vector<std::uint64_t>& pairs : thread_pairs) {
+        total += pairs.size();
+        for (const std::uint64_t pair : pairs)
+            ++partner_first[(pair >> 32) + 1];
+    }
+    active.clear();
+    for (std::size_t s = 0; s < stretches.size(); ++s) {
+        if (partner_first[s + 1] != 0) active.push_back(static_cast<std::uint32_t>(s));
+        partner_first[s + 1] += partner_first[s];
+    }
+    partners.resize(total);
+    for (const std::vector<std::uint64_t>& pairs : thread_pairs)
+        for (const std::uint64_t pair : pairs)
+            partners[--partner_first[(pair >> 32) + 1]] = static_cast<std::uint32_t>(pair);
+    // partner_first[s + 1] now holds the start of stretch s: shift back.
+    for (std::size_t s = 0; s < stretches.size(); ++s)
+        partner_first[s] = partner_first[s + 1];
+    partner_first[stretches.size()] = static_cast<std::uint32_t>(total);
 }
 
 // The junction interval of the rest edge r0–r1 in the zone of branch `child`: the fractions
@@ -979,65 +1197,65 @@ bool CollisionDetector::Impl::inside_junction(const Stretch& s, std::size_t chil
 }
 
 // The spans of one stretch's edges that must be traced: the hull, over the other branches'
-// stretches whose capsules meet its own, of the part of the edge inside that capsule, less the
-// junction zone where the two are parent and child. A crossing lies on a triangle inside its
-// stretch's capsule, so none is left out; the span's ends are widened by 1e-3 of the edge.
-void CollisionDetector::Impl::find_spans(std::uint32_t stretch, int thread, const float* p) {
+// stretches whose capsules meet its own (its partners this frame), of the part of the edge
+// inside that capsule, less the junction zone where the two are parent and child. A crossing
+// lies on a triangle inside its stretch's capsule, so none is left out; the span's ends are
+// widened by 1e-3 of the edge.
+void CollisionDetector::Impl::find_spans(std::uint32_t stretch, const float* p) {
     const Stretch& s = stretches[stretch];
-    const Capsule& mine = capsules[stretch];
     std::fill_n(spans.begin() + s.first_edge, s.edge_count, glm::vec2(1.0f, 0.0f));  // empty
-    const std::uint32_t key = query_serial + stretch + 1;
-    std::uint32_t* stamp = stamps.data() + static_cast<std::size_t>(thread) * stretches.size();
-    for (std::int32_t l = mine.cell_lo[2]; l <= mine.cell_hi[2]; ++l)
-        for (std::int32_t j = mine.cell_lo[1]; j <= mine.cell_hi[1]; ++j) {
-            // A row of cells is one run of the grid.
-            const std::uint32_t row = (std::uint32_t(l) * grid_ny + std::uint32_t(j)) * grid_nx;
-            const std::uint32_t first = buckets[row + std::uint32_t(mine.cell_lo[0])];
-            const std::uint32_t last = buckets[row + std::uint32_t(mine.cell_hi[0]) + 1];
-            for (std::uint32_t at = first; at < last; ++at) {
-                const GridEntry& entry = grid[at];
-                if ((entry.branch == s.branch && s.homogeneous) ||
-                    glm::any(glm::lessThan(mine.box_hi, entry.box_lo)) ||
-                    glm::any(glm::greaterThan(mine.box_lo, entry.box_hi)))
-                    continue;
-                const std::uint32_t other = entry.stretch;
-                if (stamp[other] == key) continue;  // met in another cell
-                stamp[other] = key;
-                meet(s, stretch, other, p);
+    // The edges' ends, read once for all the partners (in blocks, for a long stretch).
+    EdgeBlock block;
+    for (std::uint32_t done = 0; done < s.edge_count; done += EdgeBlock::capacity) {
+        block.first_slot = s.first_edge + done;
+        block.count = std::min(s.edge_count - done, EdgeBlock::capacity);
+        for (std::uint32_t k = 0; k < block.count; ++k) {
+            const Edge& edge = slot_edges[block.first_slot + k];
+            const float* a = p + 3 * std::size_t{edge.v0};
+            const float* b = p + 3 * std::size_t{edge.v1};
+            for (int c = 0; c < 3; ++c) {
+                block.p0[c][k] = a[c];
+                block.p1[c][k] = b[c];
             }
         }
+        for (std::uint32_t at = partner_first[stretch]; at < partner_first[stretch + 1]; ++at)
+            meet(s, partners[at], block);
+    }
 }
 
 // One stretch's edges against the capsule of another branch's stretch: widens their spans.
-void CollisionDetector::Impl::meet(const Stretch& s, std::uint32_t stretch, std::uint32_t other,
-                                   const float* p) {
-    const Capsule& mine = capsules[stretch];
+void CollisionDetector::Impl::meet(const Stretch& s, std::uint32_t other, const EdgeBlock& block) {
     const Stretch& t = stretches[other];
     const Capsule& theirs = capsules[other];
     const bool skip = t.branch == s.branch || tags.rest_pair(s.branch, t.branch);
+    // find_pairs() has tested the two capsules, and may_meet() the pair as a whole.
     if (skip && s.homogeneous) return;
-    const double reach = double(mine.radius) + double(theirs.radius);
-    if (segment_distance2(mine.a0, mine.a1, theirs.a0, theirs.a1) > reach * reach) return;
     // Parent and child: the junction zone of the child.
     std::int64_t pair_child = -1;
     if (tags.parent[s.branch] == static_cast<std::int32_t>(t.branch))
         pair_child = s.branch;
     else if (tags.parent[t.branch] == static_cast<std::int32_t>(s.branch))
         pair_child = t.branch;
-    if (s.homogeneous && pair_child >= 0 &&
-        (pair_child == s.branch ? s.inside_own_junction
-                                : inside_junction(s, static_cast<std::size_t>(pair_child))))
-        return;
-    // A child against its parent: only the parts of its edges outside its zone count.
-    if (s.homogeneous && pair_child == s.branch) {
-        const double outer = double(mine.outer_radius) + double(theirs.radius);
-        if (segment_distance2(mine.outer_a0, mine.outer_a1, theirs.a0, theirs.a1) > outer * outer)
-            return;
-    }
     // Rounding of the sub-segments below: well within this.
     const float reach_pad = 1e-5f * frame_scale + 1e-7f;
-    for (std::uint32_t k = 0; k < s.edge_count; ++k) {
-        const std::uint32_t slot = s.first_edge + k;
+    // First the edges whose box meets the capsule's (a part of an edge lies in the edge's box),
+    // all at once.
+    bool near_box[EdgeBlock::capacity];
+    {
+        const glm::vec3 lo = theirs.box_lo - reach_pad, hi = theirs.box_hi + reach_pad;
+        for (std::uint32_t k = 0; k < block.count; ++k) {
+            const bool below = (block.p0[0][k] < lo.x && block.p1[0][k] < lo.x) |
+                               (block.p0[1][k] < lo.y && block.p1[1][k] < lo.y) |
+                               (block.p0[2][k] < lo.z && block.p1[2][k] < lo.z);
+            const bool above = (block.p0[0][k] > hi.x && block.p1[0][k] > hi.x) |
+                               (block.p0[1][k] > hi.y && block.p1[1][k] > hi.y) |
+                               (block.p0[2][k] > hi.z && block.p1[2][k] > hi.z);
+            near_box[k] = !(below | above);
+        }
+    }
+    for (std::uint32_t k = 0; k < block.count; ++k) {
+        if (!near_box[k]) continue;
+        const std::uint32_t slot = block.first_slot + k;
         const Edge& edge = slot_edges[slot];
         std::int64_t child = pair_child;
         if (edge.branch != s.branch) {
@@ -1060,8 +1278,8 @@ void CollisionDetector::Impl::meet(const Stretch& s, std::uint32_t stretch, std:
             }
             if (junction.x <= 0.0f && junction.y >= 1.0f) continue;  // all inside the zone
         }
-        const glm::vec3 p0 = load3(p + 3 * std::size_t{edge.v0});
-        const glm::vec3 p1 = load3(p + 3 * std::size_t{edge.v1});
+        const glm::vec3 p0(block.p0[0][k], block.p0[1][k], block.p0[2][k]);
+        const glm::vec3 p1(block.p1[0][k], block.p1[1][k], block.p1[2][k]);
         // A quick test first: does a part of the edge outside the zone come within reach of
         // the capsule (its box, then its axis)?
         glm::vec2 outside[2] = {{0.0f, 1.0f}, {1.0f, 0.0f}};
@@ -1214,13 +1432,26 @@ Status CollisionDetector::update_scene(std::span<const float> positions) {
     if (positions.size() != 3 * d.vertex_count)
         return error("collisions: ", positions.size(), " position floats for ", d.vertex_count,
                      " vertices (", 3 * d.vertex_count, " expected)");
-    float scale = 0.0f;
-    for (std::size_t i = 0; i < positions.size(); ++i) {
-        if (!std::isfinite(positions[i]))
-            return error("collisions: vertex ", i / 3, " has a NaN or infinite position");
-        scale = std::max(scale, std::abs(positions[i]));
+    // One pass, several lanes at a time: any non-finite coordinate, and the bounds.
+    constexpr float largest = std::numeric_limits<float>::max();
+    float lx = largest, ly = largest, lz = largest, hx = -largest, hy = -largest, hz = -largest;
+    int bad = 0;
+    const float* q = positions.data();
+#pragma omp simd reduction(min : lx, ly, lz) reduction(max : hx, hy, hz) reduction(| : bad)
+    for (std::size_t v = 0; v < d.vertex_count; ++v) {
+        const float x = q[3 * v], y = q[3 * v + 1], z = q[3 * v + 2];
+        bad |= int(!(std::abs(x) <= largest)) | int(!(std::abs(y) <= largest)) |
+               int(!(std::abs(z) <= largest));
+        lx = std::min(lx, x), ly = std::min(ly, y), lz = std::min(lz, z);
+        hx = std::max(hx, x), hy = std::max(hy, y), hz = std::max(hz, z);
     }
-    d.frame_scale = scale;
+    if (bad)
+        for (std::size_t i = 0; i < positions.size(); ++i)
+            if (!std::isfinite(positions[i]))
+                return error("collisions: vertex ", i / 3, " has a NaN or infinite position");
+    d.frame_lo = {lx, ly, lz};
+    d.frame_hi = {hx, hy, hz};
+    d.frame_scale = d.vertex_count == 0 ? 0.0f : std::max({-lx, -ly, -lz, hx, hy, hz});
     std::copy(positions.begin(), positions.end(), d.vertices.begin());
     if (d.geometry) {
         rtcUpdateGeometryBuffer(d.geometry, RTC_BUFFER_TYPE_VERTEX, 0);
@@ -1259,28 +1490,49 @@ Status CollisionDetector::check(std::span<const float> positions, FrameCollision
         // a thread that still holds work is descheduled.
         const auto stretch_count = static_cast<std::int64_t>(d.stretches.size());
         const float pad = 1e-5f * d.frame_scale + 1e-7f;
-        if (d.query_serial > std::numeric_limits<std::uint32_t>::max() - 2 * d.stretches.size()) {
-            std::fill(d.stamps.begin(), d.stamps.end(), 0u);
-            d.query_serial = 0;
-        }
+        std::int64_t active_count = 0;
+        d.plan_grid();
+        for (std::vector<std::uint64_t>& pairs : d.thread_pairs)
+            pairs.clear();
+        // Each stage's serial step (the grid's fill, the partner lists) is done by the thread
+        // that finishes the stage last, so that a stage costs one barrier, not two.
+        std::atomic<std::size_t> entries{0};
+        std::atomic<int> capsules_done{0}, pairs_done{0};
 #pragma omp parallel num_threads(d.threads) if (d.threads > 1)
         {
-#pragma omp for schedule(dynamic, 256)
+            const int team = omp_get_num_threads();
+            std::size_t mine_entries = 0;
+#pragma omp for schedule(dynamic, 256) nowait
             for (std::int64_t i = 0; i < stretch_count; ++i)
-                d.bound_stretch(static_cast<std::size_t>(i), p, pad);
-#pragma omp single
-            d.build_grid();
-#pragma omp for schedule(dynamic, 16) reduction(+ : traced) nowait
-            for (std::int64_t i = 0; i < stretch_count; ++i) {
-                const std::uint32_t stretch = d.order[static_cast<std::size_t>(i)];
-                d.find_spans(stretch, omp_get_thread_num(), p);
+                mine_entries += d.bound_stretch(static_cast<std::size_t>(i), p, pad);
+            entries.fetch_add(mine_entries, std::memory_order_relaxed);
+            if (capsules_done.fetch_add(1, std::memory_order_acq_rel) + 1 == team)
+                d.build_grid(entries.load(std::memory_order_relaxed));
+#pragma omp barrier
+            // Pairs, a few rows of cells at a time.
+            std::vector<std::uint64_t>& mine =
+                d.thread_pairs[static_cast<std::size_t>(omp_get_thread_num())];
+            const auto cells = static_cast<std::int64_t>(d.grid_cells);
+            const std::int64_t chunk = 4 * std::int64_t{d.grid_nx};
+#pragma omp for schedule(dynamic, 1) nowait
+            for (std::int64_t c = 0; c < cells; c += chunk)
+                d.find_pairs(static_cast<std::size_t>(c),
+                             static_cast<std::size_t>(std::min(c + chunk, cells)), p, mine);
+            if (pairs_done.fetch_add(1, std::memory_order_acq_rel) + 1 == team) {
+                d.collect_partners();
+                active_count = static_cast<std::int64_t>(d.active.size());
+            }
+#pragma omp barrier
+#pragma omp for schedule(dynamic, 8) reduction(+ : traced) nowait
+            for (std::int64_t i = 0; i < active_count; ++i) {
+                const std::uint32_t stretch = d.active[static_cast<std::size_t>(i)];
+                d.find_spans(stretch, p);
                 const Stretch& s = d.stretches[stretch];
                 for (std::uint32_t slot = s.first_edge; slot < s.first_edge + s.edge_count; ++slot)
                     if (d.spans[slot].x <= d.spans[slot].y)
                         traced += d.trace(d.stretch_edges[slot], d.spans[slot], p) ? 1 : 0;
             }
         }
-        d.query_serial += static_cast<std::uint32_t>(d.stretches.size());
     }
     if (Status s = d.take_device_error("tracing"); !s) return s;
 

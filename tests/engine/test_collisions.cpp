@@ -327,6 +327,76 @@ TEST(Collisions, TheBroadPhaseFindsExactlyWhatTracingEveryEdgeFinds) {
         }
 }
 
+// The detector keeps its broad phase's buffers from frame to frame, but no result: a frame
+// gives the same contacts, bit for bit, and the broad phase the same rays, whatever was checked
+// before it — in order, backwards, scrubbed back and forth (as the viewer does), after the rest
+// pose or after a frame with an error — as a fresh detector gives it.
+TEST(Collisions, AFrameGivesTheSameResultWhateverWasCheckedBeforeIt) {
+    const TreeModel tree = dense_tree();
+    WindClipSettings clip = collision_clip(WindSettings::storm());
+    clip.duration_seconds = 0.4;
+    clip.collisions.enabled = false;
+    Result<BakedClip> baked = bake_wind_clip(tree, clip);
+    ASSERT_TRUE(baked) << baked.error().message;
+    const std::size_t floats = 3 * baked->vertex_count;
+    const auto frame = [&](std::size_t f) {
+        return std::span<const float>(baked->positions.data() + f * floats, floats);
+    };
+    ASSERT_GE(baked->frame_count, 5u);
+    CollisionOptions options;
+    options.threads = 2;
+    // Each frame alone, on a fresh detector.
+    std::vector<FrameCollisions> alone(baked->frame_count);
+    std::uint64_t contacts = 0;
+    for (std::size_t f = 0; f < baked->frame_count; ++f) {
+        Result<CollisionDetector> fresh = CollisionDetector::create(tree, options);
+        ASSERT_TRUE(fresh);
+        ASSERT_TRUE(fresh->check(frame(f), alone[f]));
+        contacts += alone[f].contacts.size();
+    }
+    ASSERT_GT(contacts, 0u);
+    Result<CollisionDetector> detector = CollisionDetector::create(tree, options);
+    ASSERT_TRUE(detector);
+    const std::vector<float> rest = flat_positions(tree.mesh);
+    std::vector<float> broken = rest;
+    broken[7] = std::numeric_limits<float>::quiet_NaN();
+    FrameCollisions x, scratch;
+    const std::size_t last = baked->frame_count - 1;
+    // In order, backwards, scrubbing, with the rest pose and a bad frame in between.
+    std::vector<std::size_t> order;
+    for (std::size_t f = 0; f <= last; ++f)
+        order.push_back(f);
+    for (std::size_t f = last + 1; f-- > 0;)
+        order.push_back(f);
+    for (const std::size_t f : {last, std::size_t{0}, last / 2, last, std::size_t{1}, last - 1})
+        order.push_back(f);
+    for (std::size_t step = 0; step < order.size(); ++step) {
+        const std::size_t f = order[step];
+        if (step % 5 == 4) {
+            ASSERT_TRUE(detector->check(rest, scratch));
+        }
+        if (step % 7 == 6) {
+            EXPECT_FALSE(detector->check(broken, scratch));
+        }
+        ASSERT_TRUE(detector->check(frame(f), x));
+        const FrameCollisions& y = alone[f];
+        const std::string where = "step " + std::to_string(step) + ", frame " + std::to_string(f);
+        EXPECT_EQ(x.traced, y.traced) << where;  // the broad phase did the same work
+        EXPECT_EQ(x.crossings, y.crossings) << where;
+        ASSERT_EQ(x.contacts.size(), y.contacts.size()) << where;
+        for (std::size_t i = 0; i < x.contacts.size(); ++i) {
+            const BranchContact &c = x.contacts[i], &d = y.contacts[i];
+            EXPECT_EQ(c.branch_a, d.branch_a) << where;
+            EXPECT_EQ(c.branch_b, d.branch_b) << where;
+            EXPECT_EQ(c.point, d.point) << where;  // bit for bit
+            EXPECT_EQ(c.depth, d.depth) << where;
+            EXPECT_EQ(c.normal, d.normal) << where;
+            EXPECT_EQ(c.vertex_a, d.vertex_a) << where;
+            EXPECT_EQ(c.vertex_b, d.vertex_b) << where;
+        }
+    }
+}
+
 TEST(Collisions, AStormOnBirchCollidesAndABreezeDoesNot) {
     const TreeModel tree = dense_tree();
     CollisionReport storm, breeze;
