@@ -10,6 +10,7 @@
 #include <fstream>
 #include <limits>
 #include <random>
+#include <string>
 #include <vector>
 
 #include <glm/geometric.hpp>
@@ -53,6 +54,24 @@ TreeModel trunk_with_two_limbs(glm::vec3 a_base, glm::vec3 a_tip, glm::vec3 b_ba
     add_tube_branch(model, a_base, a_tip, 0.05f, 0.05f, 0, a_base.y / 3.0f, sides, 9);
     add_tube_branch(model, b_base, b_tip, 0.05f, 0.05f, 0, b_base.y / 3.0f, sides, 9);
     return model;
+}
+
+// Expects two contacts to agree in every field, bit for bit.
+void expect_same_contact(const BranchContact& c, const BranchContact& d, const std::string& where) {
+    EXPECT_EQ(c.branch_a, d.branch_a) << where;
+    EXPECT_EQ(c.branch_b, d.branch_b) << where;
+    EXPECT_EQ(c.point, d.point) << where;
+    EXPECT_EQ(c.depth, d.depth) << where;
+    EXPECT_EQ(c.normal, d.normal) << where;
+    EXPECT_EQ(c.crossings, d.crossings) << where;
+    EXPECT_EQ(c.vertex_a, d.vertex_a) << where;
+    EXPECT_EQ(c.vertex_b, d.vertex_b) << where;
+    for (int k = 0; k < 3; ++k) {
+        EXPECT_EQ(c.on_a.vertices[k], d.on_a.vertices[k]) << where;
+        EXPECT_EQ(c.on_a.weights[k], d.on_a.weights[k]) << where;
+        EXPECT_EQ(c.on_b.vertices[k], d.on_b.vertices[k]) << where;
+        EXPECT_EQ(c.on_b.weights[k], d.on_b.weights[k]) << where;
+    }
 }
 
 // A contact between the two limbs of trunk_with_two_limbs(): 1 cm deep along +z, at a ring
@@ -303,23 +322,8 @@ TEST(Collisions, TheBroadPhaseFindsExactlyWhatTracingEveryEdgeFinds) {
                 EXPECT_EQ(x.truncated, y.truncated) << where;
                 ASSERT_EQ(x.contacts.size(), y.contacts.size()) << where;
                 contacts += x.contacts.size();
-                for (std::size_t i = 0; i < x.contacts.size(); ++i) {
-                    const BranchContact &c = x.contacts[i], &d = y.contacts[i];
-                    EXPECT_EQ(c.branch_a, d.branch_a) << where;
-                    EXPECT_EQ(c.branch_b, d.branch_b) << where;
-                    EXPECT_EQ(c.point, d.point) << where;  // bit for bit
-                    EXPECT_EQ(c.depth, d.depth) << where;
-                    EXPECT_EQ(c.normal, d.normal) << where;
-                    EXPECT_EQ(c.crossings, d.crossings) << where;
-                    EXPECT_EQ(c.vertex_a, d.vertex_a) << where;
-                    EXPECT_EQ(c.vertex_b, d.vertex_b) << where;
-                    for (int k = 0; k < 3; ++k) {
-                        EXPECT_EQ(c.on_a.vertices[k], d.on_a.vertices[k]) << where;
-                        EXPECT_EQ(c.on_a.weights[k], d.on_a.weights[k]) << where;
-                        EXPECT_EQ(c.on_b.vertices[k], d.on_b.vertices[k]) << where;
-                        EXPECT_EQ(c.on_b.weights[k], d.on_b.weights[k]) << where;
-                    }
-                }
+                for (std::size_t i = 0; i < x.contacts.size(); ++i)
+                    expect_same_contact(x.contacts[i], y.contacts[i], where);
             }
             // The storm does make contacts to compare (the rest pairs alone, when kept).
             EXPECT_GT(contacts, 0u)
@@ -384,16 +388,8 @@ TEST(Collisions, AFrameGivesTheSameResultWhateverWasCheckedBeforeIt) {
         EXPECT_EQ(x.traced, y.traced) << where;  // the broad phase did the same work
         EXPECT_EQ(x.crossings, y.crossings) << where;
         ASSERT_EQ(x.contacts.size(), y.contacts.size()) << where;
-        for (std::size_t i = 0; i < x.contacts.size(); ++i) {
-            const BranchContact &c = x.contacts[i], &d = y.contacts[i];
-            EXPECT_EQ(c.branch_a, d.branch_a) << where;
-            EXPECT_EQ(c.branch_b, d.branch_b) << where;
-            EXPECT_EQ(c.point, d.point) << where;  // bit for bit
-            EXPECT_EQ(c.depth, d.depth) << where;
-            EXPECT_EQ(c.normal, d.normal) << where;
-            EXPECT_EQ(c.vertex_a, d.vertex_a) << where;
-            EXPECT_EQ(c.vertex_b, d.vertex_b) << where;
-        }
+        for (std::size_t i = 0; i < x.contacts.size(); ++i)
+            expect_same_contact(x.contacts[i], y.contacts[i], where);
     }
 }
 
