@@ -312,6 +312,7 @@ struct FrameWork {
     const float* groups;                 // the normal groups (normal_groups.hpp)
     const std::uint32_t* block_entries;  // per block, by Run::first_block
     bool stream;                         // normals 16-byte aligned: streaming stores
+    bool stream_positions;               // positions 16-byte aligned: streaming stores
 };
 
 /// Chunk `chunk` (vertices [chunk·deform_chunk_vertices, …)): with `positions`, its positions;
@@ -365,7 +366,10 @@ inline void chunk_pass(const FrameWork<Run>& work, std::size_t chunk) {
                             width, work.controls, x, y, z);
                 float* const out = work.positions + 3 * v0;
                 if (from == 0 && to == lanes) {
-                    Isa::template store_points<false>(x, y, z, out);
+                    if (work.stream_positions)
+                        Isa::template store_points<true>(x, y, z, out);
+                    else
+                        Isa::template store_points<false>(x, y, z, out);
                 } else {
                     for (std::size_t l = from; l < to; ++l) {
                         out[3 * l + 0] = x[l];
@@ -479,9 +483,11 @@ Status DeformJob::Run() const {
         .normals = out_normals,
         .groups = b.normal_groups_.data(),
         .block_entries = b.normal_blocks_.data(),
-        // The normals are never read back here: write them past the caches (no read for
-        // ownership, 12 B per vertex less traffic) when the output is 16-byte aligned.
+        // Neither output is read back here (normals read no positions): write whole blocks past
+        // the caches (no read for ownership, 12 B per vertex and output less traffic) when the
+        // array is 16-byte aligned.
         .stream = reinterpret_cast<std::uintptr_t>(out_normals) % 16 == 0,
+        .stream_positions = reinterpret_cast<std::uintptr_t>(positions.data()) % 16 == 0,
     };
     using Chunk = void (*)(const detail::FrameWork<Binding::Run>&, std::size_t);
     const int normal_mode = out_normals == nullptr ? 0 : path == DeformPath::reference ? 2 : 1;
@@ -505,7 +511,7 @@ Status DeformJob::Run() const {
             chunk_kernel(work, chunk);
         }
         // Streaming stores are weakly ordered: finish them before the team disbands.
-        if (out_normals != nullptr && work.stream) detail::store_fence();
+        detail::store_fence();
     }
     return ok_status();
 }

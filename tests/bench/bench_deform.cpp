@@ -1,7 +1,8 @@
 // The per-frame deformer on a ~1M-vertex generated tree: median time per frame against the
 // memory-bandwidth bound measured in the same run (bytes the frame must stream ÷ the bandwidth of
-// a triad run between the frames). The job is bandwidth-bound by design; the goal is ≤ 1.3× the
-// bound.
+// a triad run between the frames), as the ratio of the medians and as the median of each frame's
+// ratio to the triad pass right after it. The job is bandwidth-bound by design; the goal is ≤ 1.3×
+// the bound.
 // --smoke: a small tree, a few frames.
 
 #include <omp.h>
@@ -157,6 +158,13 @@ void run_case(const TreeModel& model, const char* label, int depth, int segments
                       "B");
         bench::report(case_name + ": bandwidth bound", bound * 1e3, "ms");
         bench::report(case_name + ": frame / bound", seconds / bound, "x");
+        // Paired: each frame against the triad pass that ran right after it (the same moment's
+        // machine), median over the frames. Neighbours' traffic comes and goes within a run; a
+        // frame and the triad next to it see the same, where the two medians may not.
+        std::vector<double> paired(wall[kind].size());
+        for (std::size_t i = 0; i < paired.size(); ++i)
+            paired[i] = wall[kind][i] / (bytes / (triad.bytes() / wall[2][i]));
+        bench::report(case_name + ": frame / bound, paired (median)", bench::median(paired), "x");
         if (threads == 1) {
             // On a machine shared with other work a single-threaded frame's CPU time is what it
             // would take alone (it excludes the time the thread waits for a core).

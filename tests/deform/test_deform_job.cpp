@@ -12,6 +12,7 @@
 #include <limits>
 #include <map>
 #include <new>
+#include <span>
 #include <tuple>
 #include <utility>
 #include <vector>
@@ -176,7 +177,7 @@ Frame run(const Binding& binding, std::span<const float> controls, int threads,
     return frame;
 }
 
-bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
+bool same_bits(std::span<const float> a, std::span<const float> b) {
     return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
 }
 
@@ -682,28 +683,43 @@ TEST(DeformJob, EveryPathGivesTheSameBits) {
     }
 }
 
-// The normals' stores depend on the output's alignment (streamed in 32- or 16-byte pieces, or
-// plain stores); the values must not.
-TEST(DeformJob, NormalsDoNotDependOnTheOutputsAlignment) {
+// Both outputs' stores depend on their alignment (whole blocks streamed in 32- or 16-byte
+// pieces, or plain stores); the values must not, with normals or without.
+TEST(DeformJob, OutputsDoNotDependOnTheirAlignment) {
     const Mesh mesh = tube(24, 61, 1.0f, 6.0f);
     const Binding binding = bind_in_box(mesh);
     const std::vector<float> controls = busy_controls(binding, 6.0f);
     const Frame expected = run(binding, controls, 1, true, DeformPath::reference);
-    std::vector<float> storage(expected.normals.size() + 8), positions(expected.positions.size());
-    for (std::size_t offset = 0; offset < 8; ++offset) {
-        DeformJob job;
-        job.binding = &binding;
-        job.controls = controls;
-        job.positions = positions;
-        job.normals = std::span<float>(storage).subspan(offset, expected.normals.size());
-        job.threads = 1;
-        ASSERT_TRUE(job.Run());
-        EXPECT_EQ(std::memcmp(job.normals.data(), expected.normals.data(),
-                              expected.normals.size() * sizeof(float)),
-                  0)
-            << "normals at " << offset << " floats past a " << alignof(std::max_align_t)
-            << "-byte aligned address";
-        EXPECT_TRUE(same_bits(positions, expected.positions));
+    std::vector<float> normal_storage(expected.normals.size() + 8);
+    std::vector<float> position_storage(expected.positions.size() + 8);
+    for (const bool with_normals : {true, false}) {
+        for (std::size_t offset = 0; offset < 8; ++offset) {
+            // Positions and normals at different offsets, so that every pair of alignments of
+            // the two arrays (mod 32 bytes) is met.
+            const std::size_t position_offset = (3 * offset) % 8;
+            std::fill(position_storage.begin(), position_storage.end(), -1.0f);
+            DeformJob job;
+            job.binding = &binding;
+            job.controls = controls;
+            job.positions = std::span<float>(position_storage)
+                                .subspan(position_offset, expected.positions.size());
+            if (with_normals)
+                job.normals =
+                    std::span<float>(normal_storage).subspan(offset, expected.normals.size());
+            job.threads = 1;
+            ASSERT_TRUE(job.Run());
+            EXPECT_TRUE(same_bits(job.positions, expected.positions))
+                << "positions at " << position_offset << " floats past a "
+                << alignof(std::max_align_t) << "-byte aligned address"
+                << (with_normals ? ", with normals" : ", positions alone");
+            if (with_normals) {
+                EXPECT_EQ(std::memcmp(job.normals.data(), expected.normals.data(),
+                                      expected.normals.size() * sizeof(float)),
+                          0)
+                    << "normals at " << offset << " floats past a " << alignof(std::max_align_t)
+                    << "-byte aligned address";
+            }
+        }
     }
 }
 
