@@ -469,6 +469,11 @@ Status DeformJob::Run() const {
                              : vertex_count < 32768 ? 1
                                                     : omp_get_max_threads();
     constexpr std::size_t chunk_vertices = detail::deform_chunk_vertices;
+    // A frame that moves more than a last-level cache leaves nothing of its outputs in it.
+    constexpr std::size_t streaming_traffic = std::size_t{32} << 20;
+    const bool streaming = stores == OutputStores::streaming ||
+                           (stores == OutputStores::automatic &&
+                            b.frame_traffic_bytes(out_normals != nullptr) >= streaming_traffic);
     const std::size_t chunk_count = (vertex_count + chunk_vertices - 1) / chunk_vertices;
     const detail::FrameWork<Binding::Run> work{
         .runs = b.runs_.data(),
@@ -485,9 +490,10 @@ Status DeformJob::Run() const {
         .block_entries = b.normal_blocks_.data(),
         // Neither output is read back here (normals read no positions): write whole blocks past
         // the caches (no read for ownership, 12 B per vertex and output less traffic) when the
-        // array is 16-byte aligned.
-        .stream = reinterpret_cast<std::uintptr_t>(out_normals) % 16 == 0,
-        .stream_positions = reinterpret_cast<std::uintptr_t>(positions.data()) % 16 == 0,
+        // array is 16-byte aligned and streaming is asked for or pays.
+        .stream = streaming && reinterpret_cast<std::uintptr_t>(out_normals) % 16 == 0,
+        .stream_positions =
+            streaming && reinterpret_cast<std::uintptr_t>(positions.data()) % 16 == 0,
     };
     using Chunk = void (*)(const detail::FrameWork<Binding::Run>&, std::size_t);
     const int normal_mode = out_normals == nullptr ? 0 : path == DeformPath::reference ? 2 : 1;
@@ -511,7 +517,7 @@ Status DeformJob::Run() const {
             chunk_kernel(work, chunk);
         }
         // Streaming stores are weakly ordered: finish them before the team disbands.
-        detail::store_fence();
+        if (streaming) detail::store_fence();
     }
     return ok_status();
 }

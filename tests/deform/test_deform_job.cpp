@@ -683,41 +683,46 @@ TEST(DeformJob, EveryPathGivesTheSameBits) {
     }
 }
 
-// Both outputs' stores depend on their alignment (whole blocks streamed in 32- or 16-byte
-// pieces, or plain stores); the values must not, with normals or without.
-TEST(DeformJob, OutputsDoNotDependOnTheirAlignment) {
+// Both outputs' stores depend on their alignment and on DeformJob::stores (whole blocks streamed
+// in 32- or 16-byte pieces, or plain stores); the values must not, with normals or without.
+TEST(DeformJob, OutputsDoNotDependOnTheirAlignmentOrStores) {
     const Mesh mesh = tube(24, 61, 1.0f, 6.0f);
     const Binding binding = bind_in_box(mesh);
     const std::vector<float> controls = busy_controls(binding, 6.0f);
     const Frame expected = run(binding, controls, 1, true, DeformPath::reference);
     std::vector<float> normal_storage(expected.normals.size() + 8);
     std::vector<float> position_storage(expected.positions.size() + 8);
-    for (const bool with_normals : {true, false}) {
-        for (std::size_t offset = 0; offset < 8; ++offset) {
-            // Positions and normals at different offsets, so that every pair of alignments of
-            // the two arrays (mod 32 bytes) is met.
-            const std::size_t position_offset = (3 * offset) % 8;
-            std::fill(position_storage.begin(), position_storage.end(), -1.0f);
-            DeformJob job;
-            job.binding = &binding;
-            job.controls = controls;
-            job.positions = std::span<float>(position_storage)
-                                .subspan(position_offset, expected.positions.size());
-            if (with_normals)
-                job.normals =
-                    std::span<float>(normal_storage).subspan(offset, expected.normals.size());
-            job.threads = 1;
-            ASSERT_TRUE(job.Run());
-            EXPECT_TRUE(same_bits(job.positions, expected.positions))
-                << "positions at " << position_offset << " floats past a "
-                << alignof(std::max_align_t) << "-byte aligned address"
-                << (with_normals ? ", with normals" : ", positions alone");
-            if (with_normals) {
-                EXPECT_EQ(std::memcmp(job.normals.data(), expected.normals.data(),
-                                      expected.normals.size() * sizeof(float)),
-                          0)
-                    << "normals at " << offset << " floats past a " << alignof(std::max_align_t)
-                    << "-byte aligned address";
+    for (const OutputStores stores :
+         {OutputStores::streaming, OutputStores::cached, OutputStores::automatic}) {
+        for (const bool with_normals : {true, false}) {
+            for (std::size_t offset = 0; offset < 8; ++offset) {
+                // Positions and normals at different offsets, so that every pair of alignments of
+                // the two arrays (mod 32 bytes) is met.
+                const std::size_t position_offset = (3 * offset) % 8;
+                std::fill(position_storage.begin(), position_storage.end(), -1.0f);
+                DeformJob job;
+                job.binding = &binding;
+                job.controls = controls;
+                job.positions = std::span<float>(position_storage)
+                                    .subspan(position_offset, expected.positions.size());
+                if (with_normals)
+                    job.normals =
+                        std::span<float>(normal_storage).subspan(offset, expected.normals.size());
+                job.threads = 1;
+                job.stores = stores;
+                ASSERT_TRUE(job.Run());
+                EXPECT_TRUE(same_bits(job.positions, expected.positions))
+                    << "positions at " << position_offset << " floats past a "
+                    << alignof(std::max_align_t) << "-byte aligned address"
+                    << (with_normals ? ", with normals" : ", positions alone") << ", stores "
+                    << int(stores);
+                if (with_normals) {
+                    EXPECT_EQ(std::memcmp(job.normals.data(), expected.normals.data(),
+                                          expected.normals.size() * sizeof(float)),
+                              0)
+                        << "normals at " << offset << " floats past a " << alignof(std::max_align_t)
+                        << "-byte aligned address, stores " << int(stores);
+                }
             }
         }
     }

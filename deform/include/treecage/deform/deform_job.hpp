@@ -20,6 +20,19 @@ enum class DeformPath {
     reference,
 };
 
+/// How the job writes its outputs. The values are the same bits either way.
+enum class OutputStores {
+    /// streaming when the frame moves more than a last-level cache holds
+    /// (Binding::frame_traffic_bytes() ≥ 32 MiB: the weights evict any earlier output anyway),
+    /// cached otherwise, so that a small mesh's outputs are still in the cache for what reads them
+    automatic,
+    /// past the caches (no read for ownership of the output lines): for outputs read much later,
+    /// or copied to the GPU, or larger than the caches
+    streaming,
+    /// plain stores: for outputs read right after the frame (e.g. by the collision check)
+    cached,
+};
+
 /// Deforms a bound mesh for one frame.
 ///
 /// positions[v] = rest(v) + Σ_k W_vk · controls[k] (see binding.hpp for the controls).
@@ -46,6 +59,9 @@ struct DeformJob {
     int threads = 0;
     /// Which code runs (for tests and benchmarks; the same bits either way).
     DeformPath path = DeformPath::best;
+    /// How positions and normals are written (whole 8-vertex blocks of an array that is 16-byte
+    /// aligned stream; the rest are plain stores).
+    OutputStores stores = OutputStores::automatic;
 
     /// Checks the job: a binding, spans of the right sizes that do not overlap, finite controls.
     /// The message says which field is wrong and, for a NaN, which cage vertex.
