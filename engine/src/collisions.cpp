@@ -10,6 +10,7 @@
 #include <mutex>
 #include <span>
 #include <sstream>
+#include <thread>
 
 #include <glm/geometric.hpp>
 #include <glm/vec3.hpp>
@@ -156,6 +157,14 @@ void device_error_callback(void* user, RTCError code, const char* message) {
 
 // --- Broad phase geometry --------------------------------------------------------------------
 
+// The ends of the parts of a stretch's edges (outside some junction zone): vertex_count of its
+// own vertices (indices into the stretch's vertices, outer_vertices from first_vertex) and
+// point_count points inside edges (outer_points from first_point).
+struct PointSet {
+    std::uint32_t first_vertex = 0, vertex_count = 0;
+    std::uint32_t first_point = 0, point_count = 0;
+};
+
 // A branch's triangles are cut into stretches along its axis; each frame a stretch is bounded by
 // a capsule (docs/collisions.md). A capsule is convex, so it holds the stretch's triangles
 // whatever the deformation, as long as it holds their vertices.
@@ -168,8 +177,8 @@ struct Stretch {
     bool homogeneous = true;                       // all its edges are of its branch
     bool inside_own_junction = false;              // inside_junction(*this, branch)
     // The parts of its edges outside its own branch's junction zone (at rest), bounded by
-    // Capsule::outer_radius: outer_count points into outer_points.
-    std::uint32_t first_outer = 0, outer_count = 0;
+    // Capsule::outer_radius.
+    PointSet outer;
     bool outer_whole = true;  // no edge enters the zone: the parts are the whole edges
     // The zones of its branch's children that its edges enter: child_zone_count entries of
     // child_zones from first_child_zone.
@@ -177,10 +186,10 @@ struct Stretch {
 };
 
 // The parts of a parent stretch's edges outside the junction zone of one child branch (at
-// rest): point_count points into outer_points. Against that child, only they can cross.
+// rest). Against that child, only they can cross.
 struct ChildZone {
     std::uint32_t child = 0;
-    std::uint32_t first_point = 0, point_count = 0;
+    PointSet points;
 };
 
 // A capsule round the part a0–a1 of another capsule's axis: what holds a set of points.
@@ -355,6 +364,13 @@ std::int32_t cell_of(float x, float origin, float inverse, std::int32_t last) {
     return c >= double(last) ? last : static_cast<std::int32_t>(c);
 }
 
+// Waits until another thread sets `flag`: a short spin, then yielding the core (on a shared
+// machine the thread being waited for may need it).
+void wait_for(const std::atomic<bool>& flag) {
+    for (int spins = 0; !flag.load(std::memory_order_acquire); ++spins)
+        if (spins >= 64) std::this_thread::yield();
+}
+
 }  // namespace
 
 struct CollisionDetector::Impl {
@@ -382,7 +398,11 @@ struct CollisionDetector::Impl {
     // Per stretch, its anchors as indices into its own vertices (stretch_vertices from
     // first_vertex): the lower ones first.
     std::vector<std::uint32_t> stretch_anchors;
-    std::vector<EdgePoint> outer_points;
+    std::vector<std::uint32_t> outer_vertices;  // PointSet's vertices (within their stretch)
+    std::vector<EdgePoint> outer_points;        // PointSet's points inside edges
+    // Per stretch vertex (stretch_vertices' order), this frame's: its place along its stretch's
+    // axis (0 to 1, clamped) and its squared distance from there (bound_stretch()).
+    std::vector<float> vertex_t, vertex_d2;
     std::vector<ChildZone> child_zones;
     std::vector<Capsule> capsules;         // per stretch, this frame's
     std::vector<Edge> slot_edges;          // the edges in stretch order (stretch_edges' order)
@@ -417,6 +437,8 @@ struct CollisionDetector::Impl {
     }
 
     Status take_device_error(const char* what) { return errors.take(what); }
+    Status scan_positions(std::span<const float> positions);
+    Status commit_positions(std::span<const float> positions);
 
     void build_stretches(const TreeModel& model, std::span<const std::uint64_t> edge_keys);
     std::size_t bound_stretch(std::size_t i, const float* p, float pad);
@@ -425,8 +447,8 @@ struct CollisionDetector::Impl {
     void plan_grid();
     std::size_t place(Capsule& c) const;
     void build_grid(std::size_t entries);
-    PartBound bound_points(const Capsule& c, std::uint32_t first, std::uint32_t count,
-                           const float* p, float pad) const;
+    PartBound bound_points(const Capsule& c, const Stretch& s, const PointSet& set, const float* p,
+                           float pad) const;
     bool may_meet(std::uint32_t a, std::uint32_t b, const float* p) const;
     glm::vec2 junction_span(std::uint32_t v0, std::uint32_t v1, std::size_t child) const;
     bool inside_junction(const Stretch& s, std::size_t child) const;
@@ -598,6 +620,9 @@ Result<CollisionDetector> CollisionDetector::create(const TreeModel& model,
     if (options.broad_phase && !d.edges.empty()) d.build_stretches(model, edge_keys);
 
     // The device, its error callback, and the dynamic scene.
+    // check() calls the refit from one of its threads while the others run the broad phase;
+    // Embree's own workers may join the refit (the same wall time as a one-thread device, which
+    // would also limit every TBB user in the process: Embree 3's thread count is process-wide).
     const std::string config = options.threads > 0 ? "threads=" + std::to_string(d.threads) : "";
     d.device = rtcNewDevice(config.c_str());
     if (!d.device)
@@ -605,7 +630,8 @@ Result<CollisionDetector> CollisionDetector::create(const TreeModel& model,
                      static_cast<int>(rtcGetDeviceError(nullptr)), ")");
     rtcSetDeviceErrorFunction(d.device, device_error_callback, &d.errors);
     d.scene = rtcNewScene(d.device);
-    rtcSetSceneFlags(d.scene, RTC_SCENE_FLAG_DYNAMIC | RTC_SCENE_FLAG_CONTEXT_FILTER_FUNCTION);
+    rtcSetSceneFlags(d.scene, RTC_SCENE_FLAG_DYNAMIC | RTC_SCENE_FLAG_COMPACT |
+                                  RTC_SCENE_FLAG_CONTEXT_FILTER_FUNCTION);
     rtcSetSceneBuildQuality(d.scene, RTC_BUILD_QUALITY_LOW);
     if (!d.tags.triangle_branch.empty()) {
         d.geometry = rtcNewGeometry(d.device, RTC_GEOMETRY_TYPE_TRIANGLE);
@@ -777,6 +803,8 @@ void CollisionDetector::Impl::build_stretches(const TreeModel& model,
 
     // Frame buffers, and the grid's cell size: twice the median capsule at rest.
     capsules.resize(stretches.size());
+    vertex_t.assign(stretch_vertices.size(), 0.0f);
+    vertex_d2.assign(stretch_vertices.size(), 0.0f);
     frame_scale = 0.0f;
     for (float x : rest)
         frame_scale = std::max(frame_scale, std::abs(x));
@@ -821,17 +849,20 @@ void CollisionDetector::Impl::build_stretches(const TreeModel& model,
         }
     }
     zone_first[edges.size()] = static_cast<std::uint32_t>(zones.size());
-    // The ends of the parts of an edge outside a zone (j: its junction_span() there), into
-    // outer_points: an edge's own end once per stretch (`ends`), a point inside the edge always.
+    // The ends of the parts of an edge of `stretch` outside a zone (j: its junction_span()
+    // there): an edge's own end once per set (`ends`, into outer_vertices as the stretch's own
+    // vertex), a point inside the edge always (into outer_points).
     std::vector<std::uint32_t> ends;
-    const auto add_parts = [&](const Edge& edge, glm::vec2 j) {
+    const auto add_parts = [&](const Stretch& stretch, const Edge& edge, glm::vec2 j) {
         const auto add = [&](float a, float b) {
             for (const float f : {a, b}) {
                 if (f == 0.0f || f == 1.0f) {
                     const std::uint32_t v = f == 0.0f ? edge.v0 : edge.v1;
                     if (std::find(ends.begin(), ends.end(), v) != ends.end()) continue;
                     ends.push_back(v);
-                    outer_points.push_back({v, v, 0.0f});
+                    const auto own = stretch_vertices.begin() + stretch.first_vertex;
+                    outer_vertices.push_back(static_cast<std::uint32_t>(
+                        std::lower_bound(own, own + stretch.vertex_count, v) - own));
                 } else {
                     outer_points.push_back({edge.v0, edge.v1, f});
                 }
@@ -848,6 +879,17 @@ void CollisionDetector::Impl::build_stretches(const TreeModel& model,
             add(j.y, 1.0f);
         }
     };
+    const auto open_set = [&] {
+        ends.clear();
+        PointSet set;
+        set.first_vertex = static_cast<std::uint32_t>(outer_vertices.size());
+        set.first_point = static_cast<std::uint32_t>(outer_points.size());
+        return set;
+    };
+    const auto close_set = [&](PointSet& set) {
+        set.vertex_count = static_cast<std::uint32_t>(outer_vertices.size()) - set.first_vertex;
+        set.point_count = static_cast<std::uint32_t>(outer_points.size()) - set.first_point;
+    };
     for (Stretch& stretch : stretches) {
         stretch.inside_own_junction =
             tags.parent[stretch.branch] >= 0 && inside_junction(stretch, stretch.branch);
@@ -863,31 +905,28 @@ void CollisionDetector::Impl::build_stretches(const TreeModel& model,
                 if (!enters) continue;
                 ChildZone zone;
                 zone.child = c;
-                zone.first_point = static_cast<std::uint32_t>(outer_points.size());
-                ends.clear();
+                zone.points = open_set();
                 for (std::uint32_t k = stretch.first_edge; k < end; ++k) {
                     glm::vec2 j(1.0f, 0.0f);
                     for (std::uint32_t z = zone_first[k]; z < zone_first[k + 1]; ++z)
                         if (zones[z].first == c) j = zones[z].second;
-                    add_parts(slot_edges[k], j);
+                    add_parts(stretch, slot_edges[k], j);
                 }
-                zone.point_count =
-                    static_cast<std::uint32_t>(outer_points.size()) - zone.first_point;
+                close_set(zone.points);
                 child_zones.push_back(zone);
             }
         stretch.child_zone_count =
             static_cast<std::uint32_t>(child_zones.size()) - stretch.first_child_zone;
         // The parts of its edges outside its own zone (shrunk as junction_span is).
-        stretch.first_outer = static_cast<std::uint32_t>(outer_points.size());
+        stretch.outer = open_set();
         if (tags.parent[stretch.branch] < 0 || !stretch.homogeneous) continue;
         stretch.outer_whole = true;  // no edge enters the zone: the parts are the edges
         for (std::uint32_t k = stretch.first_edge; k < end; ++k)
             if (slot_junction[k].x <= slot_junction[k].y) stretch.outer_whole = false;
         if (stretch.outer_whole) continue;
-        ends.clear();
         for (std::uint32_t k = stretch.first_edge; k < end; ++k)
-            add_parts(slot_edges[k], slot_junction[k]);
-        stretch.outer_count = static_cast<std::uint32_t>(outer_points.size()) - stretch.first_outer;
+            add_parts(stretch, slot_edges[k], slot_junction[k]);
+        close_set(stretch.outer);
     }
     for (std::size_t i = 0; i < stretches.size(); ++i)
         bound_stretch(i, rest.data(), pad);
@@ -927,7 +966,10 @@ std::size_t CollisionDetector::Impl::bound_stretch(std::size_t i, const float* p
     const float axis2 = glm::dot(axis, axis);
     const float inverse = axis2 > 0.0f ? 1.0f / axis2 : 0.0f;
     // The largest squared distance of a vertex from the axis, four or eight at a time.
+    // (Kept per vertex for bound_points().)
     float radius2 = 0.0f;
+    float* own_t = vertex_t.data() + s.first_vertex;
+    float* own_d2 = vertex_d2.data() + s.first_vertex;
     if (gathered) {
 #pragma omp simd reduction(max : radius2)
         for (std::uint32_t k = 0; k < n; ++k) {
@@ -937,6 +979,8 @@ std::size_t CollisionDetector::Impl::bound_stretch(std::size_t i, const float* p
             t = t > 1.0f ? 1.0f : t;
             const float gx = dx - t * axis.x, gy = dy - t * axis.y, gz = dz - t * axis.z;
             const float d2 = gx * gx + gy * gy + gz * gz;
+            own_t[k] = t;
+            own_d2[k] = d2;
             radius2 = radius2 > d2 ? radius2 : d2;
         }
     } else {
@@ -944,7 +988,9 @@ std::size_t CollisionDetector::Impl::bound_stretch(std::size_t i, const float* p
             const glm::vec3 d = vertex(k) - lower;
             const float t = std::clamp(glm::dot(d, axis) * inverse, 0.0f, 1.0f);
             const glm::vec3 gap = d - t * axis;
-            radius2 = std::max(radius2, glm::dot(gap, gap));
+            own_t[k] = t;
+            own_d2[k] = glm::dot(gap, gap);
+            radius2 = std::max(radius2, own_d2[k]);
         }
     }
     Capsule& c = capsules[i];
@@ -955,7 +1001,7 @@ std::size_t CollisionDetector::Impl::bound_stretch(std::size_t i, const float* p
     c.outer_a0 = lower;
     c.outer_a1 = upper;
     if (!s.outer_whole) {
-        const PartBound outer = bound_points(c, s.first_outer, s.outer_count, p, pad);
+        const PartBound outer = bound_points(c, s, s.outer, p, pad);
         c.outer_radius = outer.radius;
         c.outer_a0 = outer.a0;
         c.outer_a1 = outer.a1;
@@ -965,19 +1011,28 @@ std::size_t CollisionDetector::Impl::bound_stretch(std::size_t i, const float* p
     return place(c);
 }
 
-// A capsule round the `count` points of outer_points from `first` at the frame's positions: round
-// the part of c's axis they project to, its radius their largest distance from it, padded for
-// rounding (each point is within that radius of its own place on the axis, and the ends are
-// rounded). No points: a point capsule at the axis's start, of radius 2·pad.
-PartBound CollisionDetector::Impl::bound_points(const Capsule& c, std::uint32_t first,
-                                                std::uint32_t count, const float* p,
+// A capsule round the points of `set` (of stretch s, whose capsule is c) at the frame's positions:
+// round the part of c's axis they project to, its radius their largest distance from it, padded
+// for rounding (each point is within that radius of its own place on the axis, and the ends are
+// rounded). The stretch's own vertices come with their place and distance (bound_stretch()).
+// No points: a point capsule at the axis's start, of radius 2·pad.
+PartBound CollisionDetector::Impl::bound_points(const Capsule& c, const Stretch& s,
+                                                const PointSet& set, const float* p,
                                                 float pad) const {
     const glm::vec3 axis = c.a1 - c.a0;
     const float axis2 = glm::dot(axis, axis);
     const float inverse = axis2 > 0.0f ? 1.0f / axis2 : 0.0f;
     float outer2 = 0.0f, t_lo = 1.0f, t_hi = 0.0f;
-    for (std::uint32_t k = 0; k < count; ++k) {
-        const EdgePoint& e = outer_points[first + k];
+    const float* own_t = vertex_t.data() + s.first_vertex;
+    const float* own_d2 = vertex_d2.data() + s.first_vertex;
+    const std::uint32_t* own = outer_vertices.data() + set.first_vertex;
+    for (std::uint32_t k = 0; k < set.vertex_count; ++k) {
+        const float t = own_t[own[k]];
+        outer2 = std::max(outer2, own_d2[own[k]]);
+        t_lo = std::min(t_lo, t), t_hi = std::max(t_hi, t);
+    }
+    for (std::uint32_t k = 0; k < set.point_count; ++k) {
+        const EdgePoint& e = outer_points[set.first_point + k];
         const glm::vec3 a = load3(p + 3 * std::size_t{e.v0});
         const glm::vec3 v = a + e.fraction * (load3(p + 3 * std::size_t{e.v1}) - a);
         const float t = std::clamp(glm::dot(v - c.a0, axis) * inverse, 0.0f, 1.0f);
@@ -996,7 +1051,7 @@ PartBound CollisionDetector::Impl::bound_points(const Capsule& c, std::uint32_t 
     return bound;
 }
 
-// This frame's grid: a uniform grid over the vertices' bounds (update_scene() found them),
+// This frame's grid: a uniform grid over the vertices' bounds (scan_positions() found them),
 // cells of the rest pose's size, doubled until they fit the buffers; cells in x-fastest order,
 // so that neighbouring cells lie together in memory. A capsule's box reaching past the bounds
 // is clamped to the border cells, which keeps every pair of overlapping boxes in a common cell.
@@ -1078,10 +1133,16 @@ void CollisionDetector::Impl::build_grid(std::size_t entries) {
 // axes come within the two radii. Each pair goes into `out` both ways round.
 void CollisionDetector::Impl::find_pairs(std::size_t first_cell, std::size_t end_cell,
                                          const float* p, std::vector<std::uint64_t>& out) {
+    // The cell's coordinates, stepped along (no division per cell).
+    auto i = static_cast<std::int32_t>(first_cell % grid_nx);
+    auto j = static_cast<std::int32_t>((first_cell / grid_nx) % grid_ny);
+    auto k = static_cast<std::int32_t>(first_cell / (std::size_t{grid_nx} * grid_ny));
+    const auto nx = static_cast<std::int32_t>(grid_nx), ny = static_cast<std::int32_t>(grid_ny);
     for (std::size_t c = first_cell; c < end_cell; ++c) {
-        const auto i = static_cast<std::int32_t>(c % grid_nx);
-        const auto j = static_cast<std::int32_t>((c / grid_nx) % grid_ny);
-        const auto k = static_cast<std::int32_t>(c / (std::size_t{grid_nx} * grid_ny));
+        if (c > first_cell && ++i == nx) {
+            i = 0;
+            if (++j == ny) j = 0, ++k;
+        }
         const std::uint32_t first = buckets[c], last = buckets[c + 1];
         for (std::uint32_t at = first; at + 1 < last; ++at) {
             const GridEntry& x = grid[at];
@@ -1128,8 +1189,8 @@ bool CollisionDetector::Impl::may_meet(std::uint32_t a, std::uint32_t b, const f
         for (std::uint32_t z = s.first_child_zone; z < end; ++z) {
             const ChildZone& zone = child_zones[z];
             if (zone.child != t.branch) continue;
-            const PartBound outer = bound_points(mine, zone.first_point, zone.point_count, p,
-                                                 1e-5f * frame_scale + 1e-7f);
+            const PartBound outer =
+                bound_points(mine, s, zone.points, p, 1e-5f * frame_scale + 1e-7f);
             const double reach = double(outer.radius) + double(theirs.radius);
             return segment_distance2(outer.a0, outer.a1, theirs.a0, theirs.a1) <= reach * reach;
         }
@@ -1427,18 +1488,18 @@ bool CollisionDetector::Impl::trace(std::size_t e, glm::vec2 span, const float* 
     return true;
 }
 
-Status CollisionDetector::update_scene(std::span<const float> positions) {
-    Impl& d = *impl_;
-    if (positions.size() != 3 * d.vertex_count)
-        return error("collisions: ", positions.size(), " position floats for ", d.vertex_count,
-                     " vertices (", 3 * d.vertex_count, " expected)");
-    // One pass, several lanes at a time: any non-finite coordinate, and the bounds.
+// The frame's positions: their count, any non-finite coordinate (an error naming the vertex), and
+// their bounds (frame_lo, frame_hi, frame_scale). One pass, several lanes at a time.
+Status CollisionDetector::Impl::scan_positions(std::span<const float> positions) {
+    if (positions.size() != 3 * vertex_count)
+        return error("collisions: ", positions.size(), " position floats for ", vertex_count,
+                     " vertices (", 3 * vertex_count, " expected)");
     constexpr float largest = std::numeric_limits<float>::max();
     float lx = largest, ly = largest, lz = largest, hx = -largest, hy = -largest, hz = -largest;
     int bad = 0;
     const float* q = positions.data();
 #pragma omp simd reduction(min : lx, ly, lz) reduction(max : hx, hy, hz) reduction(| : bad)
-    for (std::size_t v = 0; v < d.vertex_count; ++v) {
+    for (std::size_t v = 0; v < vertex_count; ++v) {
         const float x = q[3 * v], y = q[3 * v + 1], z = q[3 * v + 2];
         bad |= int(!(std::abs(x) <= largest)) | int(!(std::abs(y) <= largest)) |
                int(!(std::abs(z) <= largest));
@@ -1449,16 +1510,27 @@ Status CollisionDetector::update_scene(std::span<const float> positions) {
         for (std::size_t i = 0; i < positions.size(); ++i)
             if (!std::isfinite(positions[i]))
                 return error("collisions: vertex ", i / 3, " has a NaN or infinite position");
-    d.frame_lo = {lx, ly, lz};
-    d.frame_hi = {hx, hy, hz};
-    d.frame_scale = d.vertex_count == 0 ? 0.0f : std::max({-lx, -ly, -lz, hx, hy, hz});
-    std::copy(positions.begin(), positions.end(), d.vertices.begin());
-    if (d.geometry) {
-        rtcUpdateGeometryBuffer(d.geometry, RTC_BUFFER_TYPE_VERTEX, 0);
-        rtcCommitGeometry(d.geometry);
+    frame_lo = {lx, ly, lz};
+    frame_hi = {hx, hy, hz};
+    frame_scale = vertex_count == 0 ? 0.0f : std::max({-lx, -ly, -lz, hx, hy, hz});
+    return ok_status();
+}
+
+// Embree's scene to the frame's (scanned) positions: copied into the shared vertex buffer, the
+// tree of boxes refit (or rebuilt), from the calling thread (Embree's workers may join in).
+Status CollisionDetector::Impl::commit_positions(std::span<const float> positions) {
+    std::copy(positions.begin(), positions.end(), vertices.begin());
+    if (geometry) {
+        rtcUpdateGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0);
+        rtcCommitGeometry(geometry);
     }
-    rtcCommitScene(d.scene);
-    return d.take_device_error("updating the scene");
+    rtcCommitScene(scene);
+    return take_device_error("updating the scene");
+}
+
+Status CollisionDetector::update_scene(std::span<const float> positions) {
+    if (Status s = impl_->scan_positions(positions); !s) return s;
+    return impl_->commit_positions(positions);
 }
 
 Status CollisionDetector::check(std::span<const float> positions, FrameCollisions& out) {
@@ -1468,71 +1540,110 @@ Status CollisionDetector::check(std::span<const float> positions, FrameCollision
     out.traced = 0;
     out.crossings = 0;
     out.truncated = false;
-    if (Status s = update_scene(positions); !s) return s;
-    if (d.tags.parent.size() < 2 || !d.geometry) return ok_status();
-
-    d.crossing_count.store(0, std::memory_order_relaxed);
-    d.lost.store(0, std::memory_order_relaxed);
-    d.traced_count.store(0, std::memory_order_relaxed);
-    const float* p = d.vertices.data();
+    if (Status s = d.scan_positions(positions); !s) return s;
+    // The broad phase reads the caller's positions (the same floats as Embree's copy), so it
+    // need not wait for the scene.
+    const float* p = positions.data();
     std::uint64_t traced = 0;
     // Every edge, whole: without the broad phase, or for a frame so large (|x| ≥ 1e15 m) that
     // its capsules' squared radii could overflow.
-    if (d.stretches.empty() || !(d.frame_scale < 1e15f)) {
+    if (d.stretches.empty() || !(d.frame_scale < 1e15f) || d.tags.parent.size() < 2 ||
+        !d.geometry) {
+        if (Status s = d.commit_positions(positions); !s) return s;
+        if (d.tags.parent.size() < 2 || !d.geometry) return ok_status();
+        d.crossing_count.store(0, std::memory_order_relaxed);
+        d.lost.store(0, std::memory_order_relaxed);
+        d.traced_count.store(0, std::memory_order_relaxed);
         const auto edge_count = static_cast<std::int64_t>(d.edges.size());
 #pragma omp parallel for schedule(dynamic, 512) num_threads(d.threads) if (d.threads > 1) \
     reduction(+ : traced)
         for (std::int64_t e = 0; e < edge_count; ++e)
             traced += d.trace(static_cast<std::size_t>(e), glm::vec2(0.0f, 1.0f), p) ? 1 : 0;
     } else {
-        // Capsules, the grid, then per stretch: its edges' spans and their rays. One parallel
-        // region, dynamic chunks: on a shared machine a barrier waits a whole time slice when
-        // a thread that still holds work is descheduled.
-        const auto stretch_count = static_cast<std::int64_t>(d.stretches.size());
+        d.crossing_count.store(0, std::memory_order_relaxed);
+        d.lost.store(0, std::memory_order_relaxed);
+        d.traced_count.store(0, std::memory_order_relaxed);
+        // Embree's scene is updated (the refit, called from one thread) while the other threads
+        // bound the stretches, fill the grid and search the cells for pairs: the broad phase
+        // reads only the positions. Each stage hands out its work in chunks from a
+        // counter; the thread that completes a stage's last chunk does its serial step (the
+        // grid's fill, the partner lists) and opens the next stage. The first thread that
+        // would otherwise wait (for the grid, or for the partner lists) does the refit; the
+        // rays wait for it.
+        const std::size_t stretch_count = d.stretches.size();
         const float pad = 1e-5f * d.frame_scale + 1e-7f;
-        std::int64_t active_count = 0;
         d.plan_grid();
         for (std::vector<std::uint64_t>& pairs : d.thread_pairs)
             pairs.clear();
-        // Each stage's serial step (the grid's fill, the partner lists) is done by the thread
-        // that finishes the stage last, so that a stage costs one barrier, not two.
-        std::atomic<std::size_t> entries{0};
-        std::atomic<int> capsules_done{0}, pairs_done{0};
+        constexpr std::size_t capsule_chunk = 128, span_chunk = 8;
+        std::atomic<std::size_t> next_capsule{0}, capsules_done{0}, entries{0};
+        std::atomic<std::size_t> next_rows{0}, rows_done{0}, next_active{0};
+        std::atomic<bool> grid_ready{false}, partners_ready{false}, commit_claimed{false},
+            committed{false};
+        std::atomic<std::uint64_t> traced_sum{0};
+        Status committing = ok_status();
+        const auto commit_unless_claimed = [&] {
+            if (commit_claimed.exchange(true, std::memory_order_relaxed)) return;
+            committing = d.commit_positions(positions);
+            committed.store(true, std::memory_order_release);
+        };
 #pragma omp parallel num_threads(d.threads) if (d.threads > 1)
         {
-            const int team = omp_get_num_threads();
-            std::size_t mine_entries = 0;
-#pragma omp for schedule(dynamic, 256) nowait
-            for (std::int64_t i = 0; i < stretch_count; ++i)
-                mine_entries += d.bound_stretch(static_cast<std::size_t>(i), p, pad);
-            entries.fetch_add(mine_entries, std::memory_order_relaxed);
-            if (capsules_done.fetch_add(1, std::memory_order_acq_rel) + 1 == team)
-                d.build_grid(entries.load(std::memory_order_relaxed));
-#pragma omp barrier
+            const int me = omp_get_thread_num();
+            for (;;) {
+                const std::size_t first = next_capsule.fetch_add(capsule_chunk);
+                if (first >= stretch_count) break;
+                const std::size_t end = std::min(first + capsule_chunk, stretch_count);
+                std::size_t mine = 0;
+                for (std::size_t i = first; i < end; ++i)
+                    mine += d.bound_stretch(i, p, pad);
+                entries.fetch_add(mine, std::memory_order_relaxed);
+                if (capsules_done.fetch_add(end - first, std::memory_order_acq_rel) +
+                        (end - first) ==
+                    stretch_count) {
+                    d.build_grid(entries.load(std::memory_order_relaxed));
+                    grid_ready.store(true, std::memory_order_release);
+                }
+            }
+            if (!grid_ready.load(std::memory_order_acquire)) commit_unless_claimed();
+            wait_for(grid_ready);
             // Pairs, a few rows of cells at a time.
-            std::vector<std::uint64_t>& mine =
-                d.thread_pairs[static_cast<std::size_t>(omp_get_thread_num())];
-            const auto cells = static_cast<std::int64_t>(d.grid_cells);
-            const std::int64_t chunk = 4 * std::int64_t{d.grid_nx};
-#pragma omp for schedule(dynamic, 1) nowait
-            for (std::int64_t c = 0; c < cells; c += chunk)
-                d.find_pairs(static_cast<std::size_t>(c),
-                             static_cast<std::size_t>(std::min(c + chunk, cells)), p, mine);
-            if (pairs_done.fetch_add(1, std::memory_order_acq_rel) + 1 == team) {
-                d.collect_partners();
-                active_count = static_cast<std::int64_t>(d.active.size());
+            std::vector<std::uint64_t>& mine = d.thread_pairs[static_cast<std::size_t>(me)];
+            const std::size_t cells = d.grid_cells, rows = 4 * std::size_t{d.grid_nx};
+            const std::size_t chunks = (cells + rows - 1) / rows;
+            for (;;) {
+                const std::size_t chunk = next_rows.fetch_add(1);
+                if (chunk >= chunks) break;
+                d.find_pairs(chunk * rows, std::min((chunk + 1) * rows, cells), p, mine);
+                if (rows_done.fetch_add(1, std::memory_order_acq_rel) + 1 == chunks) {
+                    d.collect_partners();
+                    partners_ready.store(true, std::memory_order_release);
+                }
             }
-#pragma omp barrier
-#pragma omp for schedule(dynamic, 8) reduction(+ : traced) nowait
-            for (std::int64_t i = 0; i < active_count; ++i) {
-                const std::uint32_t stretch = d.active[static_cast<std::size_t>(i)];
-                d.find_spans(stretch, p);
-                const Stretch& s = d.stretches[stretch];
-                for (std::uint32_t slot = s.first_edge; slot < s.first_edge + s.edge_count; ++slot)
-                    if (d.spans[slot].x <= d.spans[slot].y)
-                        traced += d.trace(d.stretch_edges[slot], d.spans[slot], p) ? 1 : 0;
+            if (!partners_ready.load(std::memory_order_acquire)) commit_unless_claimed();
+            wait_for(partners_ready);
+            commit_unless_claimed();
+            wait_for(committed);
+            std::uint64_t mine_traced = 0;
+            const std::size_t active_count = d.active.size();
+            for (;;) {
+                const std::size_t first = next_active.fetch_add(span_chunk);
+                if (first >= active_count) break;
+                const std::size_t end = std::min(first + span_chunk, active_count);
+                for (std::size_t i = first; i < end; ++i) {
+                    const std::uint32_t stretch = d.active[i];
+                    d.find_spans(stretch, p);
+                    const Stretch& s = d.stretches[stretch];
+                    for (std::uint32_t slot = s.first_edge; slot < s.first_edge + s.edge_count;
+                         ++slot)
+                        if (d.spans[slot].x <= d.spans[slot].y)
+                            mine_traced += d.trace(d.stretch_edges[slot], d.spans[slot], p) ? 1 : 0;
+                }
             }
+            traced_sum.fetch_add(mine_traced, std::memory_order_relaxed);
         }
+        if (!committing) return committing;
+        traced = traced_sum.load();
     }
     if (Status s = d.take_device_error("tracing"); !s) return s;
 

@@ -393,6 +393,55 @@ TEST(Collisions, AFrameGivesTheSameResultWhateverWasCheckedBeforeIt) {
     }
 }
 
+// check() refits Embree's scene on one of its threads while the others run the broad phase, and
+// the rays wait for the refit: whatever the team (more threads than cores included, so that any
+// thread may be descheduled at any stage), every frame gives what one thread gives, bit for bit,
+// with the same rays. The frames come in jumps (last, first, ...), so that a ray traced before the
+// refit (on the previous frame's scene) would find other crossings.
+TEST(Collisions, TheRaysWaitForTheRefitWhateverTheTeam) {
+    const TreeModel tree = dense_tree();
+    WindClipSettings clip = collision_clip(WindSettings::storm());
+    clip.duration_seconds = 0.4;
+    clip.collisions.enabled = false;
+    Result<BakedClip> baked = bake_wind_clip(tree, clip);
+    ASSERT_TRUE(baked) << baked.error().message;
+    const std::size_t floats = 3 * baked->vertex_count;
+    std::vector<std::size_t> order;
+    for (std::size_t f = 0; f < baked->frame_count; ++f)
+        order.push_back(f % 2 == 0 ? f / 2 : baked->frame_count - 1 - f / 2);
+    CollisionOptions options;
+    options.threads = 1;
+    Result<CollisionDetector> one = CollisionDetector::create(tree, options);
+    ASSERT_TRUE(one);
+    std::vector<FrameCollisions> expected(baked->frame_count);
+    std::uint64_t contacts = 0;
+    for (const std::size_t f : order) {
+        ASSERT_TRUE(one->check(std::span<const float>(baked->positions.data() + f * floats, floats),
+                               expected[f]));
+        contacts += expected[f].contacts.size();
+    }
+    ASSERT_GT(contacts, 0u);
+    for (const int threads : {2, 3, 5}) {
+        options.threads = threads;
+        Result<CollisionDetector> team = CollisionDetector::create(tree, options);
+        ASSERT_TRUE(team);
+        FrameCollisions x;
+        for (int pass = 0; pass < 2; ++pass)
+            for (const std::size_t f : order) {
+                ASSERT_TRUE(team->check(
+                    std::span<const float>(baked->positions.data() + f * floats, floats), x));
+                const FrameCollisions& y = expected[f];
+                const std::string where =
+                    std::to_string(threads) + " threads, frame " + std::to_string(f);
+                EXPECT_EQ(x.traced, y.traced) << where;
+                EXPECT_EQ(x.crossings, y.crossings) << where;
+                ASSERT_EQ(x.contacts.size(), y.contacts.size()) << where;
+                for (std::size_t i = 0; i < x.contacts.size(); ++i)
+                    expect_same_contact(x.contacts[i], y.contacts[i], where);
+            }
+    }
+}
+
 TEST(Collisions, AStormOnBirchCollidesAndABreezeDoesNot) {
     const TreeModel tree = dense_tree();
     CollisionReport storm, breeze;

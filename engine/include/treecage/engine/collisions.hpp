@@ -52,7 +52,8 @@ struct CollisionOptions {
     /// not a pair crossing at rest, not inside a parent–child junction zone). The result is the
     /// same, bit for bit, as tracing every edge whole (false: do that, for comparison).
     bool broad_phase = true;
-    /// Threads for tracing and for Embree's builds; 0 = all available.
+    /// Threads for the check and for Embree's builds; 0 = all available. check() calls Embree's
+    /// refit from one of its threads while the others run the broad phase.
     int threads = 0;
     /// Crossings one frame may record (preallocated); more are counted but not kept, and the
     /// frame says so (FrameCollisions::truncated). ≥ 1.
