@@ -190,6 +190,9 @@ struct Stretch {
 struct ChildZone {
     std::uint32_t child = 0;
     PointSet points;
+    // The junction_span() of each of the stretch's edges in the child's zone (empty where an
+    // edge keeps out of it): its edge_count entries of child_zone_spans from first_span.
+    std::uint32_t first_span = 0;
 };
 
 // A capsule round the part a0–a1 of another capsule's axis: what holds a set of points.
@@ -404,8 +407,10 @@ struct CollisionDetector::Impl {
     // axis (0 to 1, clamped) and its squared distance from there (bound_stretch()).
     std::vector<float> vertex_t, vertex_d2;
     std::vector<ChildZone> child_zones;
-    std::vector<Capsule> capsules;         // per stretch, this frame's
-    std::vector<Edge> slot_edges;          // the edges in stretch order (stretch_edges' order)
+    std::vector<glm::vec2> child_zone_spans;    // ChildZone::first_span's
+    std::vector<std::uint32_t> stretch_branch;  // per stretch, its branch (what meet() reads)
+    std::vector<Capsule> capsules;              // per stretch, this frame's
+    std::vector<Edge> slot_edges;               // the edges in stretch order (stretch_edges' order)
     std::vector<glm::vec2> slot_junction;  // per slot: junction_span() in its own branch's zone
     // Per slot, the zones of its branch's children that its rest edge enters (zone_first has
     // #slots + 1 offsets into zones): the child and the edge's junction_span() in its zone.
@@ -463,7 +468,11 @@ struct CollisionDetector::Impl {
         float p0[3][capacity], p1[3][capacity];  // the ends, by axis
     };
     void meet(const Stretch& s, std::uint32_t other, const EdgeBlock& block);
-    bool trace(std::size_t e, glm::vec2 span, const float* p);
+    // `record`: list the ray in traced_rays (check() does; retrace_last_check() does not).
+    bool trace(std::size_t e, glm::vec2 span, const float* p, bool record = true);
+    // The bare closest-hit rays of trace_bare() on the scene as it is: every edge, or the last
+    // check's rays. Returns the rays that hit something.
+    std::uint64_t trace_bare_rays(bool all);
     std::atomic<std::uint64_t> lost{0};  // crossings beyond max_hits_per_ray this frame
     std::vector<TracedRay> traced_rays;  // the rays the last check traced, any order
     std::atomic<std::uint64_t> traced_count{0};
@@ -485,8 +494,10 @@ struct RayContext {
     float u[max_hits_per_ray], v[max_hits_per_ray];  // the hit's barycentric coordinates
 };
 
-// Intersection filter: records each hit on another branch's surface that is not a junction, and
-// rejects every hit so the traversal goes on to the next one (all crossings, not the closest).
+// Occlusion filter: records each hit on another branch's surface that is not a junction, and
+// rejects every hit so the traversal goes on to the next one (all crossings, not the first). A
+// ray keeps the max_hits_per_ray crossings first in (t, triangle) order, whatever order the
+// traversal meets them in (so a shorter ray over the same crossings keeps the same ones).
 void collect_crossings(const RTCFilterFunctionNArguments* args) {
     auto* ray = reinterpret_cast<RayContext*>(args->context);
     const SceneTags& tags = *ray->tags;
@@ -499,15 +510,24 @@ void collect_crossings(const RTCFilterFunctionNArguments* args) {
         const float t = RTCRayN_tfar(args->ray, args->N, i);
         const glm::vec3 rest = ray->rest0 + (t / ray->length) * (ray->rest1 - ray->rest0);
         if (tags.junction(ray->branch, other, rest) || tags.rest_pair(ray->branch, other)) continue;
-        if (ray->count < max_hits_per_ray) {
-            ray->t[ray->count] = t;
-            ray->triangle[ray->count] = triangle;
-            ray->u[ray->count] = RTCHitN_u(args->hit, args->N, i);
-            ray->v[ray->count] = RTCHitN_v(args->hit, args->N, i);
+        std::uint32_t at = ray->count;
+        if (at < max_hits_per_ray) {
             ++ray->count;
         } else {
+            // Full (rare): the new crossing replaces the last one kept in (t, triangle) order
+            // if it comes before it.
             ++ray->overflow;
+            at = 0;
+            for (std::uint32_t k = 1; k < max_hits_per_ray; ++k)
+                if (ray->t[k] > ray->t[at] ||
+                    (ray->t[k] == ray->t[at] && ray->triangle[k] > ray->triangle[at]))
+                    at = k;
+            if (t > ray->t[at] || (t == ray->t[at] && triangle > ray->triangle[at])) continue;
         }
+        ray->t[at] = t;
+        ray->triangle[at] = triangle;
+        ray->u[at] = RTCHitN_u(args->hit, args->N, i);
+        ray->v[at] = RTCHitN_v(args->hit, args->N, i);
     }
 }
 
@@ -906,11 +926,13 @@ void CollisionDetector::Impl::build_stretches(const TreeModel& model,
                 ChildZone zone;
                 zone.child = c;
                 zone.points = open_set();
+                zone.first_span = static_cast<std::uint32_t>(child_zone_spans.size());
                 for (std::uint32_t k = stretch.first_edge; k < end; ++k) {
                     glm::vec2 j(1.0f, 0.0f);
                     for (std::uint32_t z = zone_first[k]; z < zone_first[k + 1]; ++z)
                         if (zones[z].first == c) j = zones[z].second;
                     add_parts(stretch, slot_edges[k], j);
+                    child_zone_spans.push_back(j);
                 }
                 close_set(zone.points);
                 child_zones.push_back(zone);
@@ -928,8 +950,11 @@ void CollisionDetector::Impl::build_stretches(const TreeModel& model,
             add_parts(stretch, slot_edges[k], slot_junction[k]);
         close_set(stretch.outer);
     }
-    for (std::size_t i = 0; i < stretches.size(); ++i)
+    stretch_branch.resize(stretches.size());
+    for (std::size_t i = 0; i < stretches.size(); ++i) {
+        stretch_branch[i] = stretches[i].branch;
         bound_stretch(i, rest.data(), pad);
+    }
 }
 
 // Stretch i's capsule: the axis from the mean of its lower anchors to the mean of its upper
@@ -1286,17 +1311,25 @@ void CollisionDetector::Impl::find_spans(std::uint32_t stretch, const float* p) 
 
 // One stretch's edges against the capsule of another branch's stretch: widens their spans.
 void CollisionDetector::Impl::meet(const Stretch& s, std::uint32_t other, const EdgeBlock& block) {
-    const Stretch& t = stretches[other];
+    const std::uint32_t their_branch = stretch_branch[other];
     const Capsule& theirs = capsules[other];
-    const bool skip = t.branch == s.branch || tags.rest_pair(s.branch, t.branch);
+    const bool skip = their_branch == s.branch || tags.rest_pair(s.branch, their_branch);
     // find_pairs() has tested the two capsules, and may_meet() the pair as a whole.
     if (skip && s.homogeneous) return;
     // Parent and child: the junction zone of the child.
     std::int64_t pair_child = -1;
-    if (tags.parent[s.branch] == static_cast<std::int32_t>(t.branch))
+    if (tags.parent[s.branch] == static_cast<std::int32_t>(their_branch))
         pair_child = s.branch;
-    else if (tags.parent[t.branch] == static_cast<std::int32_t>(s.branch))
-        pair_child = t.branch;
+    else if (tags.parent[their_branch] == static_cast<std::int32_t>(s.branch))
+        pair_child = their_branch;
+    // A stretch of the parent against its child: its edges' spans in the child's zone, by slot
+    // (none: no edge enters the zone). A stretch with edges of other branches looks them up
+    // edge by edge below.
+    const glm::vec2* child_spans = nullptr;  // from slot s.first_edge
+    if (s.homogeneous && pair_child == their_branch)
+        for (std::uint32_t z = s.first_child_zone; z < s.first_child_zone + s.child_zone_count; ++z)
+            if (child_zones[z].child == their_branch)
+                child_spans = child_zone_spans.data() + child_zones[z].first_span;
     // Rounding of the sub-segments below: well within this.
     const float reach_pad = 1e-5f * frame_scale + 1e-7f;
     // First the edges whose box meets the capsule's (a part of an edge lies in the edge's box),
@@ -1320,12 +1353,12 @@ void CollisionDetector::Impl::meet(const Stretch& s, std::uint32_t other, const 
         const Edge& edge = slot_edges[slot];
         std::int64_t child = pair_child;
         if (edge.branch != s.branch) {
-            if (edge.branch == t.branch || tags.rest_pair(edge.branch, t.branch)) continue;
+            if (edge.branch == their_branch || tags.rest_pair(edge.branch, their_branch)) continue;
             child = -1;
-            if (tags.parent[edge.branch] == static_cast<std::int32_t>(t.branch))
+            if (tags.parent[edge.branch] == static_cast<std::int32_t>(their_branch))
                 child = edge.branch;
-            else if (tags.parent[t.branch] == static_cast<std::int32_t>(edge.branch))
-                child = t.branch;
+            else if (tags.parent[their_branch] == static_cast<std::int32_t>(edge.branch))
+                child = their_branch;
         } else if (skip) {
             continue;
         }
@@ -1333,6 +1366,8 @@ void CollisionDetector::Impl::meet(const Stretch& s, std::uint32_t other, const 
         if (child >= 0) {
             if (child == edge.branch) {
                 junction = slot_junction[slot];
+            } else if (s.homogeneous) {
+                if (child_spans) junction = child_spans[slot - s.first_edge];
             } else {
                 for (std::uint32_t z = zone_first[slot]; z < zone_first[slot + 1]; ++z)
                     if (zones[z].first == child) junction = zones[z].second;
@@ -1383,7 +1418,7 @@ void CollisionDetector::Impl::meet(const Stretch& s, std::uint32_t other, const 
 
 // Traces edge e over the fraction `span` of its length (within the end margins) and records the
 // crossings its filter collected. Thread-safe. Returns whether a ray was cast.
-bool CollisionDetector::Impl::trace(std::size_t e, glm::vec2 span, const float* p) {
+bool CollisionDetector::Impl::trace(std::size_t e, glm::vec2 span, const float* p, bool record) {
     const Edge& edge = edges[e];
     const auto [p0, dir, length] = edge_segment(p, edge);
     if (!(length > 0.0f)) return false;
@@ -1397,16 +1432,24 @@ bool CollisionDetector::Impl::trace(std::size_t e, glm::vec2 span, const float* 
     ray.length = length;
     RTCRayHit hit = edge_ray(p0, dir, length, span);
     if (!(hit.ray.tnear <= hit.ray.tfar)) return false;
-    const std::uint64_t ray_slot = traced_count.fetch_add(1, std::memory_order_relaxed);
-    if (ray_slot < traced_rays.size())
-        traced_rays[ray_slot] = TracedRay{static_cast<std::uint32_t>(e), span};
-    rtcIntersect1(scene, &ray.base, &hit);
+    if (record) {
+        const std::uint64_t ray_slot = traced_count.fetch_add(1, std::memory_order_relaxed);
+        if (ray_slot < traced_rays.size())
+            traced_rays[ray_slot] = TracedRay{static_cast<std::uint32_t>(e), span};
+    }
+    // An any-hit traversal: the filter rejects every hit, so the ray's tfar never shrinks and
+    // a closest-hit traversal's near-to-far ordering of the boxes would buy nothing (the same
+    // crossings, the same t, u, v: Embree runs the same triangle test).
+    rtcOccluded1(scene, &ray.base, &hit.ray);
     if (ray.overflow) lost.fetch_add(ray.overflow, std::memory_order_relaxed);
     if (ray.count == 0) return true;
 
-    // In order along the edge, then each crossing's depth from the stretch inside.
+    // In (t, triangle) order along the edge, then each crossing's depth from the stretch inside.
+    const auto before = [&](std::uint32_t x, std::uint32_t y) {
+        return ray.t[x] < ray.t[y] || (ray.t[x] == ray.t[y] && ray.triangle[x] < ray.triangle[y]);
+    };
     for (std::uint32_t i = 1; i < ray.count; ++i)
-        for (std::uint32_t j = i; j > 0 && ray.t[j] < ray.t[j - 1]; --j) {
+        for (std::uint32_t j = i; j > 0 && before(j, j - 1); --j) {
             std::swap(ray.t[j], ray.t[j - 1]);
             std::swap(ray.triangle[j], ray.triangle[j - 1]);
             std::swap(ray.u[j], ray.u[j - 1]);
@@ -1693,30 +1736,59 @@ Result<std::uint64_t> CollisionDetector::trace_bare(std::span<const float> posit
                                                     BareRays rays) {
     Impl& d = *impl_;
     if (Status s = update_scene(positions); !s) return s.error();
-    if (!d.geometry) return std::uint64_t{0};
-    const float* p = d.vertices.data();
-    const bool all = rays == BareRays::all_edges;
+    const std::uint64_t hits = d.trace_bare_rays(rays == BareRays::all_edges);
+    if (Status s = d.take_device_error("tracing"); !s) return s.error();
+    return hits;
+}
+
+std::uint64_t CollisionDetector::Impl::trace_bare_rays(bool all) {
+    if (!geometry) return 0;
+    const float* p = vertices.data();
     const auto count = static_cast<std::int64_t>(
-        all ? d.edges.size()
-            : std::min<std::uint64_t>(d.traced_count.load(), d.traced_rays.size()));
+        all ? edges.size() : std::min<std::uint64_t>(traced_count.load(), traced_rays.size()));
     std::uint64_t hits = 0;
-#pragma omp parallel for schedule(dynamic, 512) num_threads(d.threads) if (d.threads > 1) \
+#pragma omp parallel for schedule(dynamic, 512) num_threads(threads) if (threads > 1) \
     reduction(+ : hits)
     for (std::int64_t i = 0; i < count; ++i) {
         const std::size_t e =
-            all ? static_cast<std::size_t>(i) : d.traced_rays[static_cast<std::size_t>(i)].edge;
-        const auto [p0, dir, length] = edge_segment(p, d.edges[e]);
+            all ? static_cast<std::size_t>(i) : traced_rays[static_cast<std::size_t>(i)].edge;
+        const auto [p0, dir, length] = edge_segment(p, edges[e]);
         if (!(length > 0.0f)) continue;
         RTCIntersectContext context;
         rtcInitIntersectContext(&context);
         RTCRayHit hit =
             edge_ray(p0, dir, length,
-                     all ? glm::vec2(0.0f, 1.0f) : d.traced_rays[static_cast<std::size_t>(i)].span);
-        rtcIntersect1(d.scene, &context, &hit);
+                     all ? glm::vec2(0.0f, 1.0f) : traced_rays[static_cast<std::size_t>(i)].span);
+        rtcIntersect1(scene, &context, &hit);
         if (hit.hit.geomID != RTC_INVALID_GEOMETRY_ID) ++hits;
     }
-    if (Status s = d.take_device_error("tracing"); !s) return s.error();
     return hits;
+}
+
+Result<std::uint64_t> CollisionDetector::retrace_last_check(bool bare) {
+    Impl& d = *impl_;
+    if (!d.geometry || d.tags.parent.size() < 2) return std::uint64_t{0};
+    std::uint64_t found = 0;
+    if (bare) {
+        found = d.trace_bare_rays(false);
+    } else {
+        // The crossings land in the frame's buffer, after the last check() has reduced them.
+        d.crossing_count.store(0, std::memory_order_relaxed);
+        d.lost.store(0, std::memory_order_relaxed);
+        const float* p = d.vertices.data();
+        const auto count = static_cast<std::int64_t>(
+            std::min<std::uint64_t>(d.traced_count.load(), d.traced_rays.size()));
+#pragma omp parallel for schedule(dynamic, 512) num_threads(d.threads) if (d.threads > 1)
+        for (std::int64_t i = 0; i < count; ++i) {
+            const TracedRay& ray = d.traced_rays[static_cast<std::size_t>(i)];
+            d.trace(ray.edge, ray.span, p, false);
+        }
+        found = d.crossing_count.load() + d.lost.load();
+        d.crossing_count.store(0, std::memory_order_relaxed);
+        d.lost.store(0, std::memory_order_relaxed);
+    }
+    if (Status s = d.take_device_error("tracing"); !s) return s.error();
+    return found;
 }
 
 // --- Report ----------------------------------------------------------------------------------

@@ -2,8 +2,10 @@
 // (goal ≤ 5 ms a frame). Per frame, back to back in one process: the check with its broad phase;
 // a bare rtcIntersect1 over the SAME reduced rays (the edges and spans that check traced); the
 // check tracing every edge whole (broad phase off); a bare rtcIntersect1 over every edge. The two
-// checks must agree bit for bit. Then the scene's refit against a rebuild, and the response on
-// the same storm. Medians over the clip's frames, and the machine's load.
+// checks must agree bit for bit. The ray stage alone, too: right after each check, its rays
+// traced again as the check traces them and bare, on the same scene, neither with the scene
+// update (the goal's other reading). Then the scene's refit against a rebuild, and the response
+// on the same storm. Medians over the clip's frames, and the machine's load.
 // --smoke: a tiny tree, a few frames.
 
 #include <chrono>
@@ -113,6 +115,7 @@ int main(int argc, char** argv) {
     FrameCollisions result, full, one;
     std::uint64_t contacts = 0, colliding = 0, bare_hits = 0, traced = 0, mismatches = 0;
     std::vector<double> check, bare, check_all, bare_all, check_single, traced_fraction;
+    std::vector<double> rays_check, rays_bare;
     bool failed = false;
     double check_cpu = 0.0;
     const auto seconds = [](auto&& body) {
@@ -125,6 +128,10 @@ int main(int argc, char** argv) {
         const double cpu0 = cpu_seconds();
         const double t_check = seconds([&] { failed |= !refit->check(positions, result); });
         const double cpu1 = cpu_seconds();
+        // The ray stage alone: the check's rays traced again as the check traces them, then
+        // bare, on the same scene (no update, no broad phase).
+        const double t_rays = seconds([&] { failed |= !refit->retrace_last_check(false); });
+        const double t_rays_bare = seconds([&] { failed |= !refit->retrace_last_check(true); });
         const double t_bare = seconds([&] {
             Result<std::uint64_t> hits =
                 refit->trace_bare(positions, CollisionDetector::BareRays::last_check);
@@ -138,6 +145,8 @@ int main(int argc, char** argv) {
         const double t_single = seconds([&] { failed |= !single->check(positions, one); });
         if (r < 0) continue;
         check.push_back(t_check);
+        rays_check.push_back(t_rays);
+        rays_bare.push_back(t_rays_bare);
         bare.push_back(t_bare);
         check_all.push_back(t_check_all);
         bare_all.push_back(t_bare_all);
@@ -186,6 +195,12 @@ int main(int argc, char** argv) {
     bench::report("  of the edges, median per frame", bench::median(traced_fraction), "");
     bench::report("bare rtcIntersect1, the SAME reduced rays, incl. refit", m_bare * 1e3, "ms");
     bench::report("throughput ratio check / bare (same rays)", m_bare / m_check, "(goal >= 0.7)");
+    const double m_rays = bench::median(rays_check), m_rays_bare = bench::median(rays_bare);
+    // The goal's other reading: the ray stage alone (labels within the report's 48 columns).
+    bench::report("ray stage only: the check's rays, no update", m_rays * 1e3, "ms");
+    bench::report("ray stage only: bare rtcIntersect1, no update", m_rays_bare * 1e3, "ms");
+    bench::report("throughput ratio, ray stage only: check / bare", m_rays_bare / m_rays,
+                  "(goal >= 0.7, ray-stage reading)");
     bench::report("check tracing every edge whole (broad phase off)", m_check_all * 1e3, "ms");
     bench::report("bare rtcIntersect1, every edge, incl. refit", m_bare_all * 1e3, "ms");
     bench::report("throughput ratio, every edge: check / bare", m_bare_all / m_check_all, "");

@@ -1,5 +1,7 @@
 // Collision diagnostics: crossing tubes are found as the right pair and near misses are not,
 // junctions are not collisions, a cage edit that pushes one branch through another is found;
+// the broad phase finds exactly what tracing every edge finds, whatever the threads and the
+// order of the frames, and a ray with more crossings than it keeps keeps the nearest;
 // a storm on a dense preset collides and a breeze does not; the response removes most
 // collisions without changing the motion much; the JSON report parses back; bad input is an
 // error or an empty report, never a crash.
@@ -331,21 +333,39 @@ TEST(Collisions, TheBroadPhaseFindsExactlyWhatTracingEveryEdgeFinds) {
         }
 }
 
+// A short storm on `tree` (0.4 s), baked without the collision check.
+Result<BakedClip> short_storm(const TreeModel& tree) {
+    WindClipSettings clip = collision_clip(WindSettings::storm());
+    clip.duration_seconds = 0.4;
+    clip.collisions.enabled = false;
+    return bake_wind_clip(tree, clip);
+}
+
+// Frame f of a baked clip: #V×3 floats.
+std::span<const float> clip_frame(const BakedClip& clip, std::size_t f) {
+    const std::size_t floats = 3 * clip.vertex_count;
+    return std::span<const float>(clip.positions.data() + f * floats, floats);
+}
+
+// The same frame result, bit for bit, from the same rays.
+void expect_same_frame(const FrameCollisions& x, const FrameCollisions& y,
+                       const std::string& where) {
+    EXPECT_EQ(x.traced, y.traced) << where;  // the broad phase did the same work
+    EXPECT_EQ(x.crossings, y.crossings) << where;
+    ASSERT_EQ(x.contacts.size(), y.contacts.size()) << where;
+    for (std::size_t i = 0; i < x.contacts.size(); ++i)
+        expect_same_contact(x.contacts[i], y.contacts[i], where);
+}
+
 // The detector keeps its broad phase's buffers from frame to frame, but no result: a frame
 // gives the same contacts, bit for bit, and the broad phase the same rays, whatever was checked
 // before it — in order, backwards, scrubbed back and forth (as the viewer does), after the rest
 // pose or after a frame with an error — as a fresh detector gives it.
 TEST(Collisions, AFrameGivesTheSameResultWhateverWasCheckedBeforeIt) {
     const TreeModel tree = dense_tree();
-    WindClipSettings clip = collision_clip(WindSettings::storm());
-    clip.duration_seconds = 0.4;
-    clip.collisions.enabled = false;
-    Result<BakedClip> baked = bake_wind_clip(tree, clip);
+    Result<BakedClip> baked = short_storm(tree);
     ASSERT_TRUE(baked) << baked.error().message;
-    const std::size_t floats = 3 * baked->vertex_count;
-    const auto frame = [&](std::size_t f) {
-        return std::span<const float>(baked->positions.data() + f * floats, floats);
-    };
+    const auto frame = [&](std::size_t f) { return clip_frame(*baked, f); };
     ASSERT_GE(baked->frame_count, 5u);
     CollisionOptions options;
     options.threads = 2;
@@ -383,13 +403,8 @@ TEST(Collisions, AFrameGivesTheSameResultWhateverWasCheckedBeforeIt) {
             EXPECT_FALSE(detector->check(broken, scratch));
         }
         ASSERT_TRUE(detector->check(frame(f), x));
-        const FrameCollisions& y = alone[f];
-        const std::string where = "step " + std::to_string(step) + ", frame " + std::to_string(f);
-        EXPECT_EQ(x.traced, y.traced) << where;  // the broad phase did the same work
-        EXPECT_EQ(x.crossings, y.crossings) << where;
-        ASSERT_EQ(x.contacts.size(), y.contacts.size()) << where;
-        for (std::size_t i = 0; i < x.contacts.size(); ++i)
-            expect_same_contact(x.contacts[i], y.contacts[i], where);
+        expect_same_frame(x, alone[f],
+                          "step " + std::to_string(step) + ", frame " + std::to_string(f));
     }
 }
 
@@ -400,12 +415,8 @@ TEST(Collisions, AFrameGivesTheSameResultWhateverWasCheckedBeforeIt) {
 // refit (on the previous frame's scene) would find other crossings.
 TEST(Collisions, TheRaysWaitForTheRefitWhateverTheTeam) {
     const TreeModel tree = dense_tree();
-    WindClipSettings clip = collision_clip(WindSettings::storm());
-    clip.duration_seconds = 0.4;
-    clip.collisions.enabled = false;
-    Result<BakedClip> baked = bake_wind_clip(tree, clip);
+    Result<BakedClip> baked = short_storm(tree);
     ASSERT_TRUE(baked) << baked.error().message;
-    const std::size_t floats = 3 * baked->vertex_count;
     std::vector<std::size_t> order;
     for (std::size_t f = 0; f < baked->frame_count; ++f)
         order.push_back(f % 2 == 0 ? f / 2 : baked->frame_count - 1 - f / 2);
@@ -416,8 +427,7 @@ TEST(Collisions, TheRaysWaitForTheRefitWhateverTheTeam) {
     std::vector<FrameCollisions> expected(baked->frame_count);
     std::uint64_t contacts = 0;
     for (const std::size_t f : order) {
-        ASSERT_TRUE(one->check(std::span<const float>(baked->positions.data() + f * floats, floats),
-                               expected[f]));
+        ASSERT_TRUE(one->check(clip_frame(*baked, f), expected[f]));
         contacts += expected[f].contacts.size();
     }
     ASSERT_GT(contacts, 0u);
@@ -428,18 +438,80 @@ TEST(Collisions, TheRaysWaitForTheRefitWhateverTheTeam) {
         FrameCollisions x;
         for (int pass = 0; pass < 2; ++pass)
             for (const std::size_t f : order) {
-                ASSERT_TRUE(team->check(
-                    std::span<const float>(baked->positions.data() + f * floats, floats), x));
-                const FrameCollisions& y = expected[f];
-                const std::string where =
-                    std::to_string(threads) + " threads, frame " + std::to_string(f);
-                EXPECT_EQ(x.traced, y.traced) << where;
-                EXPECT_EQ(x.crossings, y.crossings) << where;
-                ASSERT_EQ(x.contacts.size(), y.contacts.size()) << where;
-                for (std::size_t i = 0; i < x.contacts.size(); ++i)
-                    expect_same_contact(x.contacts[i], y.contacts[i], where);
+                ASSERT_TRUE(team->check(clip_frame(*baked, f), x));
+                expect_same_frame(x, expected[f],
+                                  std::to_string(threads) + " threads, frame " + std::to_string(f));
             }
     }
+}
+
+// A ray keeps at most 16 crossings: the first 16 along its edge (by distance, then triangle),
+// whatever order the traversal meets them in, so that the broad phase's shorter rays keep the
+// same ones. A limb of one long segment passes through ten upright tubes: each of its edges
+// (from its base ring, its smaller vertex index, at +x) crosses 20 walls and keeps those of the
+// eight tubes nearest its base.
+TEST(Collisions, ARayWithMoreCrossingsThanItKeepsKeepsTheNearest) {
+    TreeModel model;
+    add_tube_branch(model, {0, 0, 0}, {0, 3, 0}, 0.2f, 0.2f, Branch::no_parent, 0.0f, 16, 7);
+    add_tube_branch(model, {2.2f, 1, 0}, {0.25f, 1, 0}, 0.03f, 0.03f, 0, 1.0f / 3.0f, 8, 2);
+    for (int k = 0; k < 10; ++k) {
+        const float x = 0.5f + 0.16f * static_cast<float>(k);
+        add_tube_branch(model, {x, 0.5f, 0}, {x, 1.5f, 0}, 0.06f, 0.06f, 0, 0.5f / 3.0f, 8, 3);
+    }
+    CollisionOptions broad, whole;
+    broad.threads = 2;
+    whole.threads = 1;
+    whole.broad_phase = false;
+    const FrameCollisions x = check_rest(model, broad), y = check_rest(model, whole);
+    EXPECT_TRUE(x.truncated);
+    EXPECT_TRUE(y.truncated);
+    EXPECT_EQ(x.crossings, y.crossings);
+    EXPECT_LT(x.traced, y.traced);
+    ASSERT_EQ(x.contacts.size(), y.contacts.size());
+    for (std::size_t i = 0; i < x.contacts.size(); ++i)
+        expect_same_contact(x.contacts[i], y.contacts[i], "contact " + std::to_string(i));
+    // The limb's 16 long edges enter and leave each of the eight tubes nearest its base (branches
+    // 4 to 11); the two far tubes (2, 3, at the smallest x) are crossed only where their own
+    // edges meet the limb.
+    std::uint32_t crossings[12] = {};
+    for (const BranchContact& c : x.contacts)
+        if (c.branch_a == 1 && c.branch_b >= 2 && c.branch_b < 12)
+            crossings[c.branch_b] = c.crossings;
+    for (int tube = 2; tube < 12; ++tube) {
+        if (tube >= 4)
+            EXPECT_GE(crossings[tube], 32u) << "tube " << tube;
+        else
+            EXPECT_LT(crossings[tube], 32u) << "tube " << tube;
+        EXPECT_GT(crossings[tube], 0u) << "tube " << tube;
+    }
+}
+
+// retrace_last_check(), for the benchmark: the last check's rays traced again on its scene find
+// the same crossings; bare, the same hits as trace_bare() over the same rays.
+TEST(Collisions, TheLastChecksRaysTracedAgainFindTheSameCrossings) {
+    const TreeModel tree = dense_tree();
+    Result<BakedClip> baked = short_storm(tree);
+    ASSERT_TRUE(baked) << baked.error().message;
+    CollisionOptions options;
+    options.threads = 2;
+    Result<CollisionDetector> detector = CollisionDetector::create(tree, options);
+    ASSERT_TRUE(detector);
+    FrameCollisions x;
+    std::uint64_t crossings = 0;
+    for (std::size_t f = 0; f < baked->frame_count; ++f) {
+        ASSERT_TRUE(detector->check(clip_frame(*baked, f), x));
+        crossings += x.crossings;
+        Result<std::uint64_t> again = detector->retrace_last_check(false);
+        ASSERT_TRUE(again);
+        EXPECT_EQ(*again, x.crossings) << "frame " << f;
+        Result<std::uint64_t> bare = detector->retrace_last_check(true);
+        Result<std::uint64_t> updated =
+            detector->trace_bare(clip_frame(*baked, f), CollisionDetector::BareRays::last_check);
+        ASSERT_TRUE(bare && updated);
+        EXPECT_EQ(*bare, *updated) << "frame " << f;
+        EXPECT_LE(*bare, x.traced) << "frame " << f;
+    }
+    EXPECT_GT(crossings, 0u);
 }
 
 TEST(Collisions, AStormOnBirchCollidesAndABreezeDoesNot) {

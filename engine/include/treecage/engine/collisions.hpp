@@ -131,6 +131,14 @@ public:
     Result<std::uint64_t> trace_bare(std::span<const float> positions,
                                      BareRays rays = BareRays::all_edges);
 
+    /// For the benchmark: the rays the last check() traced (its broad phase's edges and spans),
+    /// traced again on the scene as it is (no update, no broad phase): as check() traces them
+    /// (the filter that collects every crossing, each crossing's depth; the result is dropped),
+    /// or with `bare` by a bare rtcIntersect1 as trace_bare(). Returns the crossings found, or
+    /// the rays that hit something. Call it right after check(), before any other update.
+    /// Errors: an Embree error.
+    Result<std::uint64_t> retrace_last_check(bool bare);
+
     /// Scene update only (the part of check() before tracing), for the benchmark.
     Status update_scene(std::span<const float> positions);
 
