@@ -200,9 +200,16 @@ public:
         const glm::vec3 extent = upper_ - lower_;
         const float largest = std::max({extent.x, extent.y, extent.z, 1e-12f});
         cell_ = std::max(lengths[lengths.size() / 2], largest / 64.0f);
+        if (!(std::isfinite(extent.x) && std::isfinite(extent.y) && std::isfinite(extent.z) &&
+              std::isfinite(cell_) && cell_ > 0.0f)) {
+            // Non-finite bounds (NaN or overflowing radii from a file): one cell, every query
+            // visits every segment once.
+            lower_ = glm::vec3(0.0f);
+            upper_ = glm::vec3(0.0f);
+            cell_ = 1.0f;
+        }
         for (int k = 0; k < 3; ++k) {
-            // Huge or non-finite extents (radii of 1e38 overflow) get the most cells, not UB.
-            const float cells = extent[k] / cell_;
+            const float cells = (upper_[k] - lower_[k]) / cell_;
             dims_[k] = cells >= 0.0f && cells < 63.0f ? static_cast<int>(cells) + 1 : 64;
         }
         // Two passes: count the segments per cell, then fill (compressed rows).
@@ -221,6 +228,13 @@ public:
                 const float r = std::max(s.radius_a, s.radius_b);
                 const std::array<int, 3> lo = cell_of(glm::min(s.a, s.b) - r);
                 const std::array<int, 3> hi = cell_of(glm::max(s.a, s.b) + r);
+                // A tube over many cells (a huge radius) is visited by every query instead.
+                if (std::size_t(hi[0] - lo[0] + 1) * std::size_t(hi[1] - lo[1] + 1) *
+                        std::size_t(hi[2] - lo[2] + 1) >
+                    max_cells_per_segment) {
+                    if (pass == 0) large_.push_back(i);
+                    continue;
+                }
                 for (int x = lo[0]; x <= hi[0]; ++x)
                     for (int y = lo[1]; y <= hi[1]; ++y)
                         for (int z = lo[2]; z <= hi[2]; ++z) {
@@ -239,10 +253,52 @@ public:
     /// (and some farther ones): every segment with gap ≤ reach is visited once.
     template <class Visit>
     void visit_near(glm::vec3 p, float reach, Visit&& visit) {
+        visit_cells(p, cell_of(p - reach), cell_of(p + reach), visit);
+    }
+
+    /// The segment minimising score(hit) where score(hit) ≥ hit.gap() (so the search can stop
+    /// once the best score is within the searched reach). Skips segments of `skip` branches.
+    /// Null for a point that is not finite, or when every segment is skipped.
+    template <class Score, class Skip>
+    std::pair<const TubeSegment*, TubeHit> nearest(glm::vec3 p, Score&& score, Skip&& skip) {
+        const TubeSegment* best = nullptr;
+        TubeHit best_hit{};
+        if (!(std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z)))
+            return {best, best_hit};
+        float best_score = std::numeric_limits<float>::max();
+        const std::array<int, 3> last = {dims_[0] - 1, dims_[1] - 1, dims_[2] - 1};
+        for (float reach = cell_ * 0.5f;; reach *= 2.0f) {
+            const std::array<int, 3> lo = cell_of(p - reach), hi = cell_of(p + reach);
+            visit_cells(p, lo, hi, [&](const TubeSegment& s, const TubeHit& hit) {
+                if (skip(s.branch)) return;
+                const float value = score(hit);
+                if (value < best_score) {
+                    best_score = value;
+                    best = &s;
+                    best_hit = hit;
+                }
+            });
+            if (best && best_score <= reach) break;
+            // Every cell searched (the reach grows to infinity at worst): nothing nearer.
+            if ((lo == std::array<int, 3>{0, 0, 0} && hi == last) ||
+                !(reach < std::numeric_limits<float>::max()))
+                break;
+        }
+        return {best, best_hit};
+    }
+
+private:
+    // A segment over more cells than this goes to large_ (visited by every query).
+    static constexpr std::size_t max_cells_per_segment = 4096;
+
+    template <class Visit>
+    void visit_cells(glm::vec3 p, std::array<int, 3> lo, std::array<int, 3> hi, Visit&& visit) {
         if (segments_.empty()) return;
         ++current_stamp_;
-        const std::array<int, 3> lo = cell_of(p - reach);
-        const std::array<int, 3> hi = cell_of(p + reach);
+        for (const std::uint32_t i : large_) {
+            stamp_[i] = current_stamp_;
+            visit(segments_[i], tube_distance(segments_[i], p));
+        }
         for (int x = lo[0]; x <= hi[0]; ++x)
             for (int y = lo[1]; y <= hi[1]; ++y)
                 for (int z = lo[2]; z <= hi[2]; ++z) {
@@ -256,38 +312,12 @@ public:
                 }
     }
 
-    /// The segment minimising score(hit) where score(hit) ≥ hit.gap() (so the search can stop
-    /// once the best score is within the searched reach). Skips segments of `skip` branches.
-    template <class Score, class Skip>
-    std::pair<const TubeSegment*, TubeHit> nearest(glm::vec3 p, Score&& score, Skip&& skip) {
-        const TubeSegment* best = nullptr;
-        TubeHit best_hit{};
-        float best_score = std::numeric_limits<float>::max();
-        for (float reach = cell_ * 0.5f;; reach *= 2.0f) {
-            visit_near(p, reach, [&](const TubeSegment& s, const TubeHit& hit) {
-                if (skip(s.branch)) return;
-                const float value = score(hit);
-                if (value < best_score) {
-                    best_score = value;
-                    best = &s;
-                    best_hit = hit;
-                }
-            });
-            if (best && best_score <= reach) break;
-            const glm::vec3 far_corner = glm::max(glm::abs(p - lower_), glm::abs(p - upper_));
-            if (reach >= std::max({far_corner.x, far_corner.y, far_corner.z})) break;
-        }
-        return {best, best_hit};
-    }
-
-private:
     std::array<int, 3> cell_of(glm::vec3 p) const {
         std::array<int, 3> c{};
         for (int k = 0; k < 3; ++k) {
+            // NaN and below the grid → the first cell, above (+∞ included) → the last.
             const float f = std::floor((p[k] - lower_[k]) / cell_);
-            c[k] = std::isfinite(f)
-                       ? static_cast<int>(std::clamp(f, 0.0f, static_cast<float>(dims_[k] - 1)))
-                       : 0;
+            c[k] = f >= 0.0f ? static_cast<int>(std::min(f, static_cast<float>(dims_[k] - 1))) : 0;
         }
         return c;
     }
@@ -302,6 +332,7 @@ private:
     std::array<int, 3> dims_ = {1, 1, 1};
     std::vector<std::uint32_t> offsets_;
     std::vector<std::uint32_t> entries_;
+    std::vector<std::uint32_t> large_;  // segments over more than max_cells_per_segment cells
     std::vector<std::uint32_t> stamp_;
     std::uint32_t current_stamp_ = 0;
 };
@@ -1006,15 +1037,26 @@ Result<InferredTree> infer_hierarchy(const ImportedMesh& mesh, const std::string
             const auto [segment, hit] = oriented.nearest(
                 base.position, [](const TubeHit& h) { return h.gap(); },
                 [&](std::uint32_t c) { return c == b; });
-            assert(segment);
-            candidates.push_back({segment->branch, hit.gap(),
-                                  hit.gap() / std::max(hit.radius, tiny), hit.radius, hit.gap()});
-            report.unattached.push_back(text("branch piece with base at ",
-                                             describe_point(base.position), " (",
-                                             pieces[bark[b]].vertices.size(),
-                                             " vertices) touches no other branch; its "
-                                             "nearest is ",
-                                             hit.gap(), " away, it hangs there"));
+            if (segment) {
+                candidates.push_back({segment->branch, hit.gap(),
+                                      hit.gap() / std::max(hit.radius, tiny), hit.radius,
+                                      hit.gap()});
+                report.unattached.push_back(text("branch piece with base at ",
+                                                 describe_point(base.position), " (",
+                                                 pieces[bark[b]].vertices.size(),
+                                                 " vertices) touches no other branch; its "
+                                                 "nearest is ",
+                                                 hit.gap(), " away, it hangs there"));
+            } else {
+                // No nearest (a base that is not a finite point): the trunk holds it, loosest.
+                const float none = std::numeric_limits<float>::max();
+                candidates.push_back({trunk_branch, none, none, 0.0f, none});
+                report.unattached.push_back(text("branch piece with base at ",
+                                                 describe_point(base.position), " (",
+                                                 pieces[bark[b]].vertices.size(),
+                                                 " vertices) has no nearest branch; it hangs "
+                                                 "on the trunk"));
+            }
         }
         ranked[b] = std::move(candidates);
         parent[b] = static_cast<std::int32_t>(ranked[b].front().branch);
