@@ -311,7 +311,7 @@ struct FrameWork {
     float* normals;                      // #V×3 out, or null for none
     const float* groups;                 // the normal groups (normal_groups.hpp)
     const std::uint32_t* block_entries;  // per block, by Run::first_block
-    bool stream;                         // normals 16-byte aligned: streaming stores
+    bool stream_normals;                 // normals 16-byte aligned: streaming stores
     bool stream_positions;               // positions 16-byte aligned: streaming stores
 };
 
@@ -381,8 +381,8 @@ inline void chunk_pass(const FrameWork<Run>& work, std::size_t chunk) {
             if constexpr (normals) {
                 const std::size_t lane = entry & entry_lane_mask;
                 normal_block<Isa>(cofactors, lane, (entry & fine_block_bit) != 0,
-                                  group + 3 * width * group_blocks + 3 * lanes * lane, work.stream,
-                                  work.normals + 3 * v0, from, to);
+                                  group + 3 * width * group_blocks + 3 * lanes * lane,
+                                  work.stream_normals, work.normals + 3 * v0, from, to);
             }
         }
     }
@@ -491,7 +491,7 @@ Status DeformJob::Run() const {
         // Neither output is read back here (normals read no positions): write whole blocks past
         // the caches (no read for ownership, 12 B per vertex and output less traffic) when the
         // array is 16-byte aligned and streaming is asked for or pays.
-        .stream = streaming && reinterpret_cast<std::uintptr_t>(out_normals) % 16 == 0,
+        .stream_normals = streaming && reinterpret_cast<std::uintptr_t>(out_normals) % 16 == 0,
         .stream_positions =
             streaming && reinterpret_cast<std::uintptr_t>(positions.data()) % 16 == 0,
     };

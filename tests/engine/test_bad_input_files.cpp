@@ -63,6 +63,10 @@ TEST(BadInputFiles, GltfWithBrokenReferences) {
 TEST(BadInputFiles, NanCoordinates) {
     expect_refused(data + "/nan_position.gltf", "vertex 1 has a NaN or infinite coordinate");
     expect_refused(data + "/nan_vertex.obj", ":2: vertex coordinate is NaN or infinite");
+    // Skinned, with NaN vertices that no joint holds: the search for their nearest branch once
+    // ran for minutes (a fuzz finding); it must end and the file be refused.
+    expect_refused(data + "/../fuzz/regressions/gltf_import/nearest_search_never_ends.gltf",
+                   "vertex 6 has a NaN or infinite coordinate");
 }
 
 TEST(BadInputFiles, ObjWithBrokenFaces) {
