@@ -74,6 +74,9 @@ if [ "$mode" = main ]; then
 else
     echo "== running every test (rendering tests on a virtual display)"
     # TREECAGE_REQUIRE_DISPLAY: a rendering test that cannot open a display fails, not skips.
-    TREECAGE_REQUIRE_DISPLAY=1 xvfb-run -a -s "-screen 0 1280x1024x24" \
+    # -noreset: by default Xvfb resets whenever its last client disconnects, and a test that
+    # connects during the reset cannot open the display (6 of 300 connections from two parallel
+    # loops of short clients failed; none with -noreset).
+    TREECAGE_REQUIRE_DISPLAY=1 xvfb-run -a -s "-screen 0 1280x1024x24 -noreset" \
         ctest --test-dir "$build" --output-on-failure -j"$jobs" --timeout 900
 fi

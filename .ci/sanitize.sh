@@ -39,10 +39,10 @@ ctest --test-dir "$build" --output-on-failure -j"$jobs" --timeout 1800 \
 # The OpenGL tests and demos: the Mesa driver that Xvfb's GLX loads keeps allocations until exit
 # and is unloaded before LeakSanitizer looks, so its leaks show as "<unknown module>" that no
 # suppression can name. Leak checking is off for these programs only; every other check
-# (addresses, bounds, use after free, undefined behaviour) stays on.
+# (addresses, bounds, use after free, undefined behaviour) stays on. -noreset: see bootstrap.sh.
 echo "== the OpenGL tests and demos (leak checking off: the GL driver's, see above)"
 ASAN_OPTIONS="$ASAN_OPTIONS:detect_leaks=0" TREECAGE_REQUIRE_DISPLAY=1 \
-    xvfb-run -a -s "-screen 0 1280x1024x24" \
+    xvfb-run -a -s "-screen 0 1280x1024x24 -noreset" \
     ctest --test-dir "$build" --output-on-failure -j"$jobs" --timeout 1800 -L "viewer|opengl" \
     -LE "$excluded"
 echo "== sanitizers: no findings ($(($(date +%s) - start)) s)"

@@ -10,7 +10,7 @@ treecage="$build/demos/treecage"
 figures="$root/docs/figures"
 mkdir -p "$figures"
 run=()
-if [ -z "${DISPLAY:-}" ]; then run=(xvfb-run -a -s "-screen 0 1280x1024x24"); fi
+if [ -z "${DISPLAY:-}" ]; then run=(xvfb-run -a -s "-screen 0 1280x1024x24 -noreset"); fi
 export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
 
 "${run[@]}" "$treecage" render apple --clip wind --wind strong --time 4 --width 800 --height 600 \
