@@ -10,6 +10,7 @@
 #include <mutex>
 #include <span>
 #include <sstream>
+#include <system_error>
 #include <thread>
 
 #include <glm/geometric.hpp>
@@ -374,6 +375,86 @@ void wait_for(const std::atomic<bool>& flag) {
         if (spins >= 64) std::this_thread::yield();
 }
 
+// check()'s helper threads: threads − 1 of them, started with the detector and asleep (in a
+// futex, whatever OMP_WAIT_POLICY says) between checks. Not an OpenMP region because its end is
+// a barrier that every thread of the team must reach: on a shared machine a helper may get its
+// core only a time slice (milliseconds) after the check started, and the caller, having done all
+// the work itself meanwhile, would wait for it (with libgomp's default policy, spinning). Here a
+// helper joins a job only while it is open; the caller closes the job when the work is done and
+// waits only for the helpers inside it, which are finishing their last chunk.
+class HelperThreads {
+public:
+    HelperThreads() = default;
+    HelperThreads(const HelperThreads&) = delete;
+    HelperThreads& operator=(const HelperThreads&) = delete;
+    ~HelperThreads() {
+        stop_.store(true, std::memory_order_relaxed);
+        generation_.fetch_add(1, std::memory_order_release);
+        generation_.notify_all();
+        for (std::thread& t : threads_)
+            t.join();
+    }
+
+    // Starts up to `helpers` threads (fewer if the system refuses one: the check then runs on
+    // fewer). Call once.
+    void start(int helpers) {
+        for (int k = 1; k <= helpers; ++k) {
+            try {
+                threads_.emplace_back([this, k] { loop(k); });
+            } catch (const std::system_error&) {
+                break;
+            }
+        }
+    }
+
+    // Runs body(0) on the calling thread and body(k) on each helper k that wakes before body(0)
+    // returns; returns when every body that started has returned. The bodies must share the
+    // work so that body(0) alone completes it.
+    template <class Body>
+    void run(Body& body) {
+        if (threads_.empty()) {
+            body(0);
+            return;
+        }
+        call_ = [](void* b, int k) { (*static_cast<Body*>(b))(k); };
+        body_ = &body;
+        // Open (the count of helpers inside is kept: a late helper of the last job may be
+        // between its two updates), then wake the helpers.
+        state_.fetch_and(~closed, std::memory_order_release);
+        generation_.fetch_add(1, std::memory_order_release);
+        generation_.notify_all();
+        body(0);
+        state_.fetch_or(closed, std::memory_order_acq_rel);
+        for (int spins = 0; (state_.load(std::memory_order_acquire) & ~closed) != 0; ++spins)
+            if (spins >= 64) std::this_thread::yield();
+    }
+
+private:
+    static constexpr std::uint32_t closed = 1u << 31;
+
+    void loop(int k) {
+        std::uint32_t seen = 0;
+        for (;;) {
+            generation_.wait(seen, std::memory_order_acquire);
+            if (stop_.load(std::memory_order_relaxed)) return;
+            // Joining synchronises with the opening, so call_ and body_ are the open job's.
+            if ((state_.fetch_add(1, std::memory_order_acq_rel) & closed) == 0) call_(body_, k);
+            state_.fetch_sub(1, std::memory_order_release);
+            // The job it joined (or missed) is at least this one: a helper never runs a job twice,
+            // and at worst misses one that started meanwhile (the caller does its work).
+            seen = generation_.load(std::memory_order_acquire);
+        }
+    }
+
+    std::vector<std::thread> threads_;
+    void (*call_)(void*, int) = nullptr;
+    void* body_ = nullptr;
+    // The closed bit and the count of helpers inside the job; the generation counts the jobs.
+    alignas(64) std::atomic<std::uint32_t> state_{closed};
+    alignas(64) std::atomic<std::uint32_t> generation_{0};
+    std::atomic<bool> stop_{false};
+};
+
 }  // namespace
 
 struct CollisionDetector::Impl {
@@ -468,14 +549,44 @@ struct CollisionDetector::Impl {
         float p0[3][capacity], p1[3][capacity];  // the ends, by axis
     };
     void meet(const Stretch& s, std::uint32_t other, const EdgeBlock& block);
-    // `record`: list the ray in traced_rays (check() does; retrace_last_check() does not).
-    bool trace(std::size_t e, glm::vec2 span, const float* p, bool record = true);
+    // One thread's crossings and traced rays, gathered and then copied into the frame's shared
+    // buffers a batch at a time: the two threads' rays otherwise take their slots one by one
+    // from the same counters, their records sharing cache lines.
+    struct alignas(64) RayOutput {
+        static constexpr std::uint32_t crossing_capacity = 64, ray_capacity = 256;
+        std::uint32_t crossing_count = 0, ray_count = 0;
+        Crossing crossings[crossing_capacity];
+        TracedRay rays[ray_capacity];
+    };
+    void flush(RayOutput& out);
+    // Traces edge e over the fraction `span` of it into `out` (flushed when full; flush() it at
+    // the end). `record`: list the ray in traced_rays (check() does; retrace_last_check() not).
+    bool trace(std::size_t e, glm::vec2 span, const float* p, RayOutput& out, bool record = true);
     // The bare closest-hit rays of trace_bare() on the scene as it is: every edge, or the last
     // check's rays. Returns the rays that hit something.
     std::uint64_t trace_bare_rays(bool all);
     std::atomic<std::uint64_t> lost{0};  // crossings beyond max_hits_per_ray this frame
     std::vector<TracedRay> traced_rays;  // the rays the last check traced, any order
     std::atomic<std::uint64_t> traced_count{0};
+    std::vector<RayOutput> ray_outputs;  // per thread (HelperThreads::run's `me`)
+    HelperThreads helpers;               // last: stopped before the rest is destroyed
+
+    // fn(first, end, me) over [0, count) in chunks of `chunk`, handed out from a counter to the
+    // caller and the helpers (HelperThreads::run).
+    template <class Fn>
+    void for_chunks(std::size_t count, std::size_t chunk, Fn&& fn) {
+        struct alignas(64) Counter {
+            std::atomic<std::size_t> value{0};
+        } next;
+        auto body = [&](int me) {
+            for (;;) {
+                const std::size_t first = next.value.fetch_add(chunk, std::memory_order_relaxed);
+                if (first >= count) break;
+                fn(first, std::min(first + chunk, count), me);
+            }
+        };
+        helpers.run(body);
+    }
 };
 
 namespace {
@@ -579,6 +690,8 @@ Result<CollisionDetector> CollisionDetector::create(const TreeModel& model,
     Impl& d = *impl;
     d.options = options;
     d.threads = options.threads > 0 ? options.threads : omp_get_max_threads();
+    d.ray_outputs.resize(static_cast<std::size_t>(d.threads));
+    d.helpers.start(d.threads - 1);
     d.vertex_count = mesh.vertex_count();
     d.vertices.assign(3 * d.vertex_count + 1, 0.0f);
     d.rest.resize(3 * d.vertex_count);
@@ -1416,9 +1529,29 @@ void CollisionDetector::Impl::meet(const Stretch& s, std::uint32_t other, const 
     }
 }
 
+// Copies a thread's gathered rays and crossings into the frame's buffers (one slot range each
+// from the shared counters); what does not fit is counted, not kept.
+void CollisionDetector::Impl::flush(RayOutput& out) {
+    if (out.ray_count > 0) {
+        const std::uint64_t at = traced_count.fetch_add(out.ray_count, std::memory_order_relaxed);
+        for (std::uint32_t i = 0; i < out.ray_count && at + i < traced_rays.size(); ++i)
+            traced_rays[at + i] = out.rays[i];
+        out.ray_count = 0;
+    }
+    if (out.crossing_count > 0) {
+        const std::uint64_t at =
+            crossing_count.fetch_add(out.crossing_count, std::memory_order_relaxed);
+        for (std::uint32_t i = 0; i < out.crossing_count && at + i < crossings.size(); ++i)
+            crossings[at + i] = out.crossings[i];
+        out.crossing_count = 0;
+    }
+}
+
 // Traces edge e over the fraction `span` of its length (within the end margins) and records the
-// crossings its filter collected. Thread-safe. Returns whether a ray was cast.
-bool CollisionDetector::Impl::trace(std::size_t e, glm::vec2 span, const float* p, bool record) {
+// crossings its filter collected. Thread-safe (one `out` per thread). Returns whether a ray was
+// cast.
+bool CollisionDetector::Impl::trace(std::size_t e, glm::vec2 span, const float* p, RayOutput& out,
+                                    bool record) {
     const Edge& edge = edges[e];
     const auto [p0, dir, length] = edge_segment(p, edge);
     if (!(length > 0.0f)) return false;
@@ -1433,9 +1566,8 @@ bool CollisionDetector::Impl::trace(std::size_t e, glm::vec2 span, const float* 
     RTCRayHit hit = edge_ray(p0, dir, length, span);
     if (!(hit.ray.tnear <= hit.ray.tfar)) return false;
     if (record) {
-        const std::uint64_t ray_slot = traced_count.fetch_add(1, std::memory_order_relaxed);
-        if (ray_slot < traced_rays.size())
-            traced_rays[ray_slot] = TracedRay{static_cast<std::uint32_t>(e), span};
+        if (out.ray_count == RayOutput::ray_capacity) flush(out);
+        out.rays[out.ray_count++] = TracedRay{static_cast<std::uint32_t>(e), span};
     }
     // An any-hit traversal: the filter rejects every hit, so the ray's tfar never shrinks and
     // a closest-hit traversal's near-to-far ordering of the boxes would buy nothing (the same
@@ -1525,8 +1657,8 @@ bool CollisionDetector::Impl::trace(std::size_t e, glm::vec2 span, const float* 
             c.on_a = on_triangle;
             c.on_b = on_edge;
         }
-        const std::uint64_t slot = crossing_count.fetch_add(1, std::memory_order_relaxed);
-        if (slot < crossings.size()) crossings[slot] = c;
+        if (out.crossing_count == RayOutput::crossing_capacity) flush(out);
+        out.crossings[out.crossing_count++] = c;
     }
     return true;
 }
@@ -1597,11 +1729,16 @@ Status CollisionDetector::check(std::span<const float> positions, FrameCollision
         d.crossing_count.store(0, std::memory_order_relaxed);
         d.lost.store(0, std::memory_order_relaxed);
         d.traced_count.store(0, std::memory_order_relaxed);
-        const auto edge_count = static_cast<std::int64_t>(d.edges.size());
-#pragma omp parallel for schedule(dynamic, 512) num_threads(d.threads) if (d.threads > 1) \
-    reduction(+ : traced)
-        for (std::int64_t e = 0; e < edge_count; ++e)
-            traced += d.trace(static_cast<std::size_t>(e), glm::vec2(0.0f, 1.0f), p) ? 1 : 0;
+        std::atomic<std::uint64_t> traced_sum{0};
+        d.for_chunks(d.edges.size(), 512, [&](std::size_t first, std::size_t end, int me) {
+            Impl::RayOutput& mine = d.ray_outputs[static_cast<std::size_t>(me)];
+            std::uint64_t mine_traced = 0;
+            for (std::size_t e = first; e < end; ++e)
+                mine_traced += d.trace(e, glm::vec2(0.0f, 1.0f), p, mine) ? 1 : 0;
+            d.flush(mine);
+            traced_sum.fetch_add(mine_traced, std::memory_order_relaxed);
+        });
+        traced = traced_sum.load();
     } else {
         d.crossing_count.store(0, std::memory_order_relaxed);
         d.lost.store(0, std::memory_order_relaxed);
@@ -1612,65 +1749,71 @@ Status CollisionDetector::check(std::span<const float> positions, FrameCollision
         // counter; the thread that completes a stage's last chunk does its serial step (the
         // grid's fill, the partner lists) and opens the next stage. The first thread that
         // would otherwise wait (for the grid, or for the partner lists) does the refit; the
-        // rays wait for it.
+        // rays wait for it. The caller's thread alone completes every stage (a helper that
+        // gets no core in time takes no part), and nothing depends on who did which chunk.
         const std::size_t stretch_count = d.stretches.size();
         const float pad = 1e-5f * d.frame_scale + 1e-7f;
         d.plan_grid();
         for (std::vector<std::uint64_t>& pairs : d.thread_pairs)
             pairs.clear();
         constexpr std::size_t capsule_chunk = 128, span_chunk = 8;
-        std::atomic<std::size_t> next_capsule{0}, capsules_done{0}, entries{0};
-        std::atomic<std::size_t> next_rows{0}, rows_done{0}, next_active{0};
-        std::atomic<bool> grid_ready{false}, partners_ready{false}, commit_claimed{false},
-            committed{false};
+        // The counters each thread takes its chunks from, on their own cache lines: a thread
+        // waiting for a flag would otherwise read a line the other one keeps writing.
+        struct alignas(64) Counter {
+            std::atomic<std::size_t> value{0};
+        };
+        struct alignas(64) Flag {
+            std::atomic<bool> value{false};
+        };
+        Counter next_capsule, capsules_done, entries, next_rows, rows_done, next_active;
+        Flag grid_ready, partners_ready, commit_claimed, committed;
         std::atomic<std::uint64_t> traced_sum{0};
         Status committing = ok_status();
         const auto commit_unless_claimed = [&] {
-            if (commit_claimed.exchange(true, std::memory_order_relaxed)) return;
+            if (commit_claimed.value.exchange(true, std::memory_order_relaxed)) return;
             committing = d.commit_positions(positions);
-            committed.store(true, std::memory_order_release);
+            committed.value.store(true, std::memory_order_release);
         };
-#pragma omp parallel num_threads(d.threads) if (d.threads > 1)
-        {
-            const int me = omp_get_thread_num();
+        auto stages = [&](int me) {
             for (;;) {
-                const std::size_t first = next_capsule.fetch_add(capsule_chunk);
+                const std::size_t first = next_capsule.value.fetch_add(capsule_chunk);
                 if (first >= stretch_count) break;
                 const std::size_t end = std::min(first + capsule_chunk, stretch_count);
                 std::size_t mine = 0;
                 for (std::size_t i = first; i < end; ++i)
                     mine += d.bound_stretch(i, p, pad);
-                entries.fetch_add(mine, std::memory_order_relaxed);
-                if (capsules_done.fetch_add(end - first, std::memory_order_acq_rel) +
+                entries.value.fetch_add(mine, std::memory_order_relaxed);
+                if (capsules_done.value.fetch_add(end - first, std::memory_order_acq_rel) +
                         (end - first) ==
                     stretch_count) {
-                    d.build_grid(entries.load(std::memory_order_relaxed));
-                    grid_ready.store(true, std::memory_order_release);
+                    d.build_grid(entries.value.load(std::memory_order_relaxed));
+                    grid_ready.value.store(true, std::memory_order_release);
                 }
             }
-            if (!grid_ready.load(std::memory_order_acquire)) commit_unless_claimed();
-            wait_for(grid_ready);
+            if (!grid_ready.value.load(std::memory_order_acquire)) commit_unless_claimed();
+            wait_for(grid_ready.value);
             // Pairs, a few rows of cells at a time.
             std::vector<std::uint64_t>& mine = d.thread_pairs[static_cast<std::size_t>(me)];
             const std::size_t cells = d.grid_cells, rows = 4 * std::size_t{d.grid_nx};
             const std::size_t chunks = (cells + rows - 1) / rows;
             for (;;) {
-                const std::size_t chunk = next_rows.fetch_add(1);
+                const std::size_t chunk = next_rows.value.fetch_add(1);
                 if (chunk >= chunks) break;
                 d.find_pairs(chunk * rows, std::min((chunk + 1) * rows, cells), p, mine);
-                if (rows_done.fetch_add(1, std::memory_order_acq_rel) + 1 == chunks) {
+                if (rows_done.value.fetch_add(1, std::memory_order_acq_rel) + 1 == chunks) {
                     d.collect_partners();
-                    partners_ready.store(true, std::memory_order_release);
+                    partners_ready.value.store(true, std::memory_order_release);
                 }
             }
-            if (!partners_ready.load(std::memory_order_acquire)) commit_unless_claimed();
-            wait_for(partners_ready);
+            if (!partners_ready.value.load(std::memory_order_acquire)) commit_unless_claimed();
+            wait_for(partners_ready.value);
             commit_unless_claimed();
-            wait_for(committed);
+            wait_for(committed.value);
+            Impl::RayOutput& gathered = d.ray_outputs[static_cast<std::size_t>(me)];
             std::uint64_t mine_traced = 0;
             const std::size_t active_count = d.active.size();
             for (;;) {
-                const std::size_t first = next_active.fetch_add(span_chunk);
+                const std::size_t first = next_active.value.fetch_add(span_chunk);
                 if (first >= active_count) break;
                 const std::size_t end = std::min(first + span_chunk, active_count);
                 for (std::size_t i = first; i < end; ++i) {
@@ -1680,11 +1823,14 @@ Status CollisionDetector::check(std::span<const float> positions, FrameCollision
                     for (std::uint32_t slot = s.first_edge; slot < s.first_edge + s.edge_count;
                          ++slot)
                         if (d.spans[slot].x <= d.spans[slot].y)
-                            mine_traced += d.trace(d.stretch_edges[slot], d.spans[slot], p) ? 1 : 0;
+                            mine_traced +=
+                                d.trace(d.stretch_edges[slot], d.spans[slot], p, gathered) ? 1 : 0;
                 }
             }
+            d.flush(gathered);
             traced_sum.fetch_add(mine_traced, std::memory_order_relaxed);
-        }
+        };
+        d.helpers.run(stages);
         if (!committing) return committing;
         traced = traced_sum.load();
     }
@@ -1744,25 +1890,27 @@ Result<std::uint64_t> CollisionDetector::trace_bare(std::span<const float> posit
 std::uint64_t CollisionDetector::Impl::trace_bare_rays(bool all) {
     if (!geometry) return 0;
     const float* p = vertices.data();
-    const auto count = static_cast<std::int64_t>(
-        all ? edges.size() : std::min<std::uint64_t>(traced_count.load(), traced_rays.size()));
-    std::uint64_t hits = 0;
-#pragma omp parallel for schedule(dynamic, 512) num_threads(threads) if (threads > 1) \
-    reduction(+ : hits)
-    for (std::int64_t i = 0; i < count; ++i) {
-        const std::size_t e =
-            all ? static_cast<std::size_t>(i) : traced_rays[static_cast<std::size_t>(i)].edge;
-        const auto [p0, dir, length] = edge_segment(p, edges[e]);
-        if (!(length > 0.0f)) continue;
-        RTCIntersectContext context;
-        rtcInitIntersectContext(&context);
-        RTCRayHit hit =
-            edge_ray(p0, dir, length,
-                     all ? glm::vec2(0.0f, 1.0f) : traced_rays[static_cast<std::size_t>(i)].span);
-        rtcIntersect1(scene, &context, &hit);
-        if (hit.hit.geomID != RTC_INVALID_GEOMETRY_ID) ++hits;
-    }
-    return hits;
+    const std::size_t count =
+        all ? edges.size() : std::min<std::uint64_t>(traced_count.load(), traced_rays.size());
+    std::atomic<std::uint64_t> hits{0};
+    // The last check's rays in small chunks (a few thousand rays, unevenly costly), as
+    // retrace_last_check() traces them.
+    for_chunks(count, all ? 512 : 32, [&](std::size_t first, std::size_t end, int) {
+        std::uint64_t mine = 0;
+        for (std::size_t i = first; i < end; ++i) {
+            const std::size_t e = all ? i : traced_rays[i].edge;
+            const auto [p0, dir, length] = edge_segment(p, edges[e]);
+            if (!(length > 0.0f)) continue;
+            RTCIntersectContext context;
+            rtcInitIntersectContext(&context);
+            RTCRayHit hit =
+                edge_ray(p0, dir, length, all ? glm::vec2(0.0f, 1.0f) : traced_rays[i].span);
+            rtcIntersect1(scene, &context, &hit);
+            if (hit.hit.geomID != RTC_INVALID_GEOMETRY_ID) ++mine;
+        }
+        hits.fetch_add(mine, std::memory_order_relaxed);
+    });
+    return hits.load();
 }
 
 Result<std::uint64_t> CollisionDetector::retrace_last_check(bool bare) {
@@ -1776,13 +1924,14 @@ Result<std::uint64_t> CollisionDetector::retrace_last_check(bool bare) {
         d.crossing_count.store(0, std::memory_order_relaxed);
         d.lost.store(0, std::memory_order_relaxed);
         const float* p = d.vertices.data();
-        const auto count = static_cast<std::int64_t>(
-            std::min<std::uint64_t>(d.traced_count.load(), d.traced_rays.size()));
-#pragma omp parallel for schedule(dynamic, 512) num_threads(d.threads) if (d.threads > 1)
-        for (std::int64_t i = 0; i < count; ++i) {
-            const TracedRay& ray = d.traced_rays[static_cast<std::size_t>(i)];
-            d.trace(ray.edge, ray.span, p, false);
-        }
+        const std::size_t count =
+            std::min<std::uint64_t>(d.traced_count.load(), d.traced_rays.size());
+        d.for_chunks(count, 32, [&](std::size_t first, std::size_t end, int me) {
+            Impl::RayOutput& mine = d.ray_outputs[static_cast<std::size_t>(me)];
+            for (std::size_t i = first; i < end; ++i)
+                d.trace(d.traced_rays[i].edge, d.traced_rays[i].span, p, mine, false);
+            d.flush(mine);
+        });
         found = d.crossing_count.load() + d.lost.load();
         d.crossing_count.store(0, std::memory_order_relaxed);
         d.lost.store(0, std::memory_order_relaxed);

@@ -144,6 +144,7 @@ int main(int argc, char** argv) {
         const double t_bare_all = seconds([&] { failed |= !whole->trace_bare(positions); });
         const double t_single = seconds([&] { failed |= !single->check(positions, one); });
         if (r < 0) continue;
+        failed |= result.rays != refit->ray_count();  // the check answers every edge
         check.push_back(t_check);
         rays_check.push_back(t_rays);
         rays_bare.push_back(t_rays_bare);
@@ -205,6 +206,12 @@ int main(int argc, char** argv) {
     bench::report("bare rtcIntersect1, every edge, incl. refit", m_bare_all * 1e3, "ms");
     bench::report("throughput ratio, every edge: check / bare", m_bare_all / m_check_all, "");
     bench::report("speed-up of the broad phase (same run)", m_check_all / m_check, "x");
+    // What the broad phase buys against Embree alone: the check (broad phase, refit included)
+    // answers every edge; bare rtcIntersect1 traces every edge (refit included). Edges per
+    // second answered ÷ edges per second traced bare; > 1: the check answers them faster.
+    const double edges = static_cast<double>(refit->ray_count());
+    bench::report("every-edge ratio: check (broad) / bare all edges",
+                  (edges / m_check) / (edges / m_bare_all), "(edges/s answered / traced bare)");
     bench::report("check with the broad phase on 1 thread (same run)",
                   bench::median(check_single) * 1e3, "ms");
     std::printf("broad phase vs every edge: %llu of %d frames differ (must be 0)\n",

@@ -1,13 +1,15 @@
 // Collision diagnostics: crossing tubes are found as the right pair and near misses are not,
 // junctions are not collisions, a cage edit that pushes one branch through another is found;
 // the broad phase finds exactly what tracing every edge finds, whatever the threads and the
-// order of the frames, and a ray with more crossings than it keeps keeps the nearest;
+// order of the frames, and a ray with more crossings than it keeps keeps the nearest; a frame
+// counts every crossing and keeps what fits; detectors with helper threads move and die cleanly;
 // a storm on a dense preset collides and a breeze does not; the response removes most
 // collisions without changing the motion much; the JSON report parses back; bad input is an
 // error or an empty report, never a crash.
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <limits>
@@ -443,6 +445,93 @@ TEST(Collisions, TheRaysWaitForTheRefitWhateverTheTeam) {
                                   std::to_string(threads) + " threads, frame " + std::to_string(f));
             }
     }
+}
+
+// Each thread gathers its rays' crossings and copies them into the frame's buffer a batch at a
+// time: a frame with more crossings than max_crossings counts every one of them, keeps exactly
+// max_crossings (a batch that straddles the end is cut, not dropped or written past it) and says
+// it was truncated, whatever the team; a frame that fits keeps all of them.
+TEST(Collisions, AFrameCountsEveryCrossingAndKeepsWhatFitsWhateverTheTeam) {
+    const TreeModel tree = dense_tree();
+    Result<BakedClip> baked = short_storm(tree);
+    ASSERT_TRUE(baked) << baked.error().message;
+    CollisionOptions options;
+    options.threads = 1;
+    Result<CollisionDetector> unlimited = CollisionDetector::create(tree, options);
+    ASSERT_TRUE(unlimited);
+    const std::size_t kept = 100;  // not a multiple of a batch
+    for (const int threads : {1, 2, 3}) {
+        options.threads = threads;
+        options.max_crossings = kept;
+        Result<CollisionDetector> limited = CollisionDetector::create(tree, options);
+        ASSERT_TRUE(limited);
+        for (std::size_t f = 0; f < baked->frame_count; ++f) {
+            const std::string where =
+                std::to_string(threads) + " threads, frame " + std::to_string(f);
+            FrameCollisions all, some;
+            ASSERT_TRUE(unlimited->check(clip_frame(*baked, f), all));
+            ASSERT_TRUE(limited->check(clip_frame(*baked, f), some));
+            ASSERT_GT(all.crossings, kept + 64) << where;
+            EXPECT_FALSE(all.truncated) << where;
+            EXPECT_EQ(some.crossings, all.crossings) << where;
+            EXPECT_EQ(some.traced, all.traced) << where;
+            EXPECT_TRUE(some.truncated) << where;
+            // What is kept is some of the frame's crossings: each pair is one of the frame's, with
+            // no more crossings than it has.
+            std::uint64_t in_contacts = 0, all_in_contacts = 0;
+            for (const BranchContact& c : some.contacts) {
+                in_contacts += c.crossings;
+                const auto same_pair = [&](const BranchContact& d) {
+                    return d.branch_a == c.branch_a && d.branch_b == c.branch_b;
+                };
+                const auto found =
+                    std::find_if(all.contacts.begin(), all.contacts.end(), same_pair);
+                ASSERT_NE(found, all.contacts.end()) << where << ": pair " << c.branch_a << "-"
+                                                     << c.branch_b << " is not the frame's";
+                EXPECT_LE(c.crossings, found->crossings) << where;
+            }
+            for (const BranchContact& c : all.contacts)
+                all_in_contacts += c.crossings;
+            EXPECT_EQ(in_contacts, kept) << where;
+            EXPECT_EQ(all_in_contacts, all.crossings) << where;
+        }
+    }
+}
+
+// check() runs on the caller and on helper threads started with the detector (asleep between
+// checks): a detector moved, move-assigned or destroyed, checked or not, keeps giving one
+// thread's result and lets its helpers go (a helper left waiting would hang the destructor).
+TEST(Collisions, ADetectorWithHelperThreadsCanBeMovedAndDestroyed) {
+    const TreeModel tree = dense_tree();
+    Result<BakedClip> baked = short_storm(tree);
+    ASSERT_TRUE(baked) << baked.error().message;
+    CollisionOptions options;
+    options.threads = 1;
+    Result<CollisionDetector> one = CollisionDetector::create(tree, options);
+    ASSERT_TRUE(one);
+    FrameCollisions expected, x;
+    ASSERT_TRUE(one->check(clip_frame(*baked, 1), expected));
+    ASSERT_FALSE(expected.contacts.empty());
+    options.threads = 4;
+    for (int k = 0; k < 8; ++k) {  // created and destroyed, never checked
+        Result<CollisionDetector> idle = CollisionDetector::create(tree, options);
+        ASSERT_TRUE(idle);
+    }
+    Result<CollisionDetector> first = CollisionDetector::create(tree, options);
+    ASSERT_TRUE(first);
+    ASSERT_TRUE(first->check(clip_frame(*baked, 0), x));
+    CollisionDetector moved(std::move(*first));
+    ASSERT_TRUE(moved.check(clip_frame(*baked, 1), x));
+    expect_same_frame(x, expected, "moved");
+    Result<CollisionDetector> other = CollisionDetector::create(tree, options);
+    ASSERT_TRUE(other);
+    ASSERT_TRUE(other->check(clip_frame(*baked, 0), x));
+    moved = std::move(*other);  // the first detector's helpers stop here
+    ASSERT_TRUE(moved.check(clip_frame(*baked, 1), x));
+    expect_same_frame(x, expected, "move-assigned");
+    Result<std::uint64_t> again = moved.retrace_last_check(false);
+    ASSERT_TRUE(again);
+    EXPECT_EQ(*again, expected.crossings);
 }
 
 // A ray keeps at most 16 crossings: the first 16 along its edge (by distance, then triangle),

@@ -52,8 +52,10 @@ struct CollisionOptions {
     /// not a pair crossing at rest, not inside a parent–child junction zone). The result is the
     /// same, bit for bit, as tracing every edge whole (false: do that, for comparison).
     bool broad_phase = true;
-    /// Threads for the check and for Embree's builds; 0 = all available. check() calls Embree's
-    /// refit from one of its threads while the others run the broad phase.
+    /// Threads for the check and for Embree's builds; 0 = all available (OpenMP's count). The
+    /// detector starts threads − 1 helper threads, asleep between checks; check() runs on the
+    /// calling thread and on the helpers that wake in time, and calls Embree's refit from one of
+    /// them while the others run the broad phase.
     int threads = 0;
     /// Crossings one frame may record (preallocated); more are counted but not kept, and the
     /// frame says so (FrameCollisions::truncated). ≥ 1.
@@ -98,7 +100,7 @@ struct FrameCollisions {
 };
 
 /// The Embree scene of one tree and the edge rays that probe it. Move-only. One detector per
-/// tree; check() is not thread-safe (it uses its own threads).
+/// tree; check() is not thread-safe (it uses its own threads: CollisionOptions::threads).
 class CollisionDetector {
 public:
     /// Builds the device (with an error callback), the scene over the tree's rest mesh and the
