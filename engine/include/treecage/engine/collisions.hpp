@@ -55,7 +55,9 @@ struct CollisionOptions {
     /// Threads for the check and for Embree's builds; 0 = all available (OpenMP's count). The
     /// detector starts threads − 1 helper threads, asleep between checks; check() runs on the
     /// calling thread and on the helpers that wake in time, and calls Embree's refit from one of
-    /// them while the others run the broad phase.
+    /// them while the others run the broad phase. OpenMP work just before a check (the deformer,
+    /// the simulation) should wait passively (OMP_WAIT_POLICY=passive, as `treecage` sets):
+    /// libgomp's spinning workers otherwise hold the cores the helpers wake on.
     int threads = 0;
     /// Crossings one frame may record (preallocated); more are counted but not kept, and the
     /// frame says so (FrameCollisions::truncated). ≥ 1.
