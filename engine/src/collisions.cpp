@@ -368,11 +368,17 @@ std::int32_t cell_of(float x, float origin, float inverse, std::int32_t last) {
     return c >= double(last) ? last : static_cast<std::int32_t>(c);
 }
 
-// Waits until another thread sets `flag`: a short spin, then yielding the core (on a shared
-// machine the thread being waited for may need it).
-void wait_for(const std::atomic<bool>& flag) {
-    for (int spins = 0; !flag.load(std::memory_order_acquire); ++spins)
+// Waits until `done()` (another thread's work) holds: a short spin, then yielding the core (on a
+// shared machine the thread being waited for may need it).
+template <class Done>
+void spin_until(Done done) {
+    for (int spins = 0; !done(); ++spins)
         if (spins >= 64) std::this_thread::yield();
+}
+
+// Waits until another thread sets `flag`.
+void wait_for(const std::atomic<bool>& flag) {
+    spin_until([&] { return flag.load(std::memory_order_acquire); });
 }
 
 // check()'s helper threads: threads − 1 of them, started with the detector and asleep (in a
@@ -425,8 +431,7 @@ public:
         generation_.notify_all();
         body(0);
         state_.fetch_or(closed, std::memory_order_acq_rel);
-        for (int spins = 0; (state_.load(std::memory_order_acquire) & ~closed) != 0; ++spins)
-            if (spins >= 64) std::this_thread::yield();
+        spin_until([this] { return (state_.load(std::memory_order_acquire) & ~closed) == 0; });
     }
 
 private:
