@@ -77,10 +77,10 @@ void store_fence() {
 #endif
 }
 
-// ---- The two instruction sets. They differ in how data moves (the interleaving stores) and in
-// nothing else: the arithmetic (blend_block, group_cofactors, normal_block below) is one source
-// compiled for each, element-wise IEEE operations without FMA, so both give every lane the same
-// bits.
+// ---- The instruction sets. They differ in how data moves (the interleaving stores) and in how
+// the instructions are encoded, nothing else: the arithmetic (blend_block, group_cofactors,
+// normal_block below) is one source compiled for each, element-wise IEEE operations without FMA,
+// so all give every lane the same bits.
 
 /// The baseline build (SSE2 on x86-64).
 struct PortableIsa {
@@ -162,12 +162,40 @@ struct Avx2Isa {
         }
     }
 };
+
+/// AVX-512 (F and VL): the AVX2 path's code and data moves, encoded with EVEX. Each control's
+/// broadcast goes into its multiply as a memory operand ({1to8}) instead of an instruction of its
+/// own, and the compiler has 32 vector registers. The same instructions lane by lane (no FMA), so
+/// the same bits.
+struct Avx512Isa {
+    __attribute__((target("avx512f,avx512vl,avx2"))) static void inverse_sqrt(const Lanes8& x,
+                                                                              Lanes8& result) {
+        Avx2Isa::inverse_sqrt(x, result);
+    }
+    template <bool streaming>
+    __attribute__((target("avx512f,avx512vl,avx2"))) static void store_points(const Lanes8& x,
+                                                                              const Lanes8& y,
+                                                                              const Lanes8& z,
+                                                                              float* out) {
+        Avx2Isa::store_points<streaming>(x, y, z, out);
+    }
+};
 #endif
 
 bool has_avx2() {
 #if TREECAGE_X86
     static const bool avx2 = __builtin_cpu_supports("avx2");
     return avx2;
+#else
+    return false;
+#endif
+}
+
+bool has_avx512() {
+#if TREECAGE_X86
+    static const bool avx512 =
+        has_avx2() && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl");
+    return avx512;
 #else
     return false;
 #endif
@@ -410,6 +438,11 @@ __attribute__((target("avx2"), flatten)) void avx2_chunk(const FrameWork<Run>& w
                                                          std::size_t chunk) {
     deform_chunk<Avx2Isa, normals>(work, chunk);
 }
+template <class Run, int normals>
+__attribute__((target("avx512f,avx512vl,avx2"), flatten)) void avx512_chunk(
+    const FrameWork<Run>& work, std::size_t chunk) {
+    deform_chunk<Avx512Isa, normals>(work, chunk);
+}
 #endif
 
 }  // namespace
@@ -501,7 +534,10 @@ Status DeformJob::Run() const {
                          : normal_mode == 1 ? detail::portable_chunk<Binding::Run, 1>
                                             : detail::portable_chunk<Binding::Run, 2>;
 #if TREECAGE_X86
-    if (path == DeformPath::best && detail::has_avx2())
+    if (path == DeformPath::best && detail::has_avx512())
+        chunk_kernel = normal_mode == 0 ? detail::avx512_chunk<Binding::Run, 0>
+                                        : detail::avx512_chunk<Binding::Run, 1>;
+    else if ((path == DeformPath::best || path == DeformPath::avx2) && detail::has_avx2())
         chunk_kernel = normal_mode == 0 ? detail::avx2_chunk<Binding::Run, 0>
                                         : detail::avx2_chunk<Binding::Run, 1>;
 #endif

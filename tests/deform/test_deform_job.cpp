@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -664,7 +665,8 @@ TEST(DeformJob, EveryPathGivesTheSameBits) {
         // Every cage vertex moved on its own: not an affine map.
         const std::vector<float> controls = busy_controls(*binding, size);
         const Frame reference = run(*binding, controls, 1, true, DeformPath::reference);
-        for (DeformPath path : {DeformPath::best, DeformPath::portable, DeformPath::reference})
+        for (DeformPath path :
+             {DeformPath::best, DeformPath::avx2, DeformPath::portable, DeformPath::reference})
             for (int threads : {1, 2}) {
                 const Frame frame = run(*binding, controls, threads, true, path);
                 EXPECT_TRUE(same_bits(frame.positions, reference.positions))
@@ -684,48 +686,58 @@ TEST(DeformJob, EveryPathGivesTheSameBits) {
 }
 
 // Both outputs' stores depend on their alignment and on DeformJob::stores (whole blocks streamed
-// in 32- or 16-byte pieces, or plain stores); the values must not, with normals or without.
+// in 32- or 16-byte pieces, or plain stores); the values must not, with normals or without, on
+// any path.
 TEST(DeformJob, OutputsDoNotDependOnTheirAlignmentOrStores) {
     const Mesh mesh = tube(24, 61, 1.0f, 6.0f);
     const Binding binding = bind_in_box(mesh);
     const std::vector<float> controls = busy_controls(binding, 6.0f);
     const Frame expected = run(binding, controls, 1, true, DeformPath::reference);
-    std::vector<float> normal_storage(expected.normals.size() + 8);
-    std::vector<float> position_storage(expected.positions.size() + 8);
-    for (const OutputStores stores :
-         {OutputStores::streaming, OutputStores::cached, OutputStores::automatic}) {
-        for (const bool with_normals : {true, false}) {
-            for (std::size_t offset = 0; offset < 8; ++offset) {
-                // Positions and normals at different offsets, so that every pair of alignments of
-                // the two arrays (mod 32 bytes) is met.
-                const std::size_t position_offset = (3 * offset) % 8;
-                std::fill(position_storage.begin(), position_storage.end(), -1.0f);
-                DeformJob job;
-                job.binding = &binding;
-                job.controls = controls;
-                job.positions = std::span<float>(position_storage)
-                                    .subspan(position_offset, expected.positions.size());
-                if (with_normals)
-                    job.normals =
-                        std::span<float>(normal_storage).subspan(offset, expected.normals.size());
-                job.threads = 1;
-                job.stores = stores;
-                ASSERT_TRUE(job.Run());
-                EXPECT_TRUE(same_bits(job.positions, expected.positions))
-                    << "positions at " << position_offset << " floats past a "
-                    << alignof(std::max_align_t) << "-byte aligned address"
-                    << (with_normals ? ", with normals" : ", positions alone") << ", stores "
-                    << int(stores);
-                if (with_normals) {
-                    EXPECT_EQ(std::memcmp(job.normals.data(), expected.normals.data(),
-                                          expected.normals.size() * sizeof(float)),
-                              0)
-                        << "normals at " << offset << " floats past a " << alignof(std::max_align_t)
-                        << "-byte aligned address, stores " << int(stores);
+    // Offsets from a 64-byte aligned float of each storage.
+    constexpr std::size_t offsets = 16;
+    std::vector<float> normal_storage(expected.normals.size() + 2 * offsets);
+    std::vector<float> position_storage(expected.positions.size() + 2 * offsets);
+    const auto aligned = [](std::vector<float>& storage) {
+        const auto address = reinterpret_cast<std::uintptr_t>(storage.data());
+        return std::span<float>(storage).subspan((64 - address % 64) % 64 / sizeof(float));
+    };
+    for (const DeformPath path : {DeformPath::best, DeformPath::avx2, DeformPath::portable})
+        for (const OutputStores stores :
+             {OutputStores::streaming, OutputStores::cached, OutputStores::automatic}) {
+            for (const bool with_normals : {true, false}) {
+                for (std::size_t offset = 0; offset < offsets; ++offset) {
+                    // Positions and normals at different offsets, so that every pair of alignments
+                    // of the two arrays (mod 64 bytes, in floats) is met.
+                    const std::size_t position_offset = (3 * offset) % offsets;
+                    std::fill(position_storage.begin(), position_storage.end(), -1.0f);
+                    DeformJob job;
+                    job.binding = &binding;
+                    job.controls = controls;
+                    job.positions = aligned(position_storage)
+                                        .subspan(position_offset, expected.positions.size());
+                    if (with_normals)
+                        job.normals =
+                            aligned(normal_storage).subspan(offset, expected.normals.size());
+                    job.threads = 1;
+                    job.path = path;
+                    job.stores = stores;
+                    ASSERT_TRUE(job.Run());
+                    EXPECT_TRUE(same_bits(job.positions, expected.positions))
+                        << "positions at " << position_offset
+                        << " floats past a 64-byte aligned address"
+                        << (with_normals ? ", with normals" : ", positions alone") << ", stores "
+                        << int(stores) << ", path " << int(path);
+                    if (with_normals) {
+                        EXPECT_EQ(std::memcmp(job.normals.data(), expected.normals.data(),
+                                              expected.normals.size() * sizeof(float)),
+                                  0)
+                            << "normals at " << offset
+                            << " floats past a 64-byte aligned address, stores " << int(stores)
+                            << ", path " << int(path);
+                    }
                 }
             }
         }
-    }
 }
 
 TEST(DeformJob, BadJobsAreErrors) {

@@ -11,13 +11,17 @@
 namespace treecage {
 
 /// Which code deforms a frame. Every choice gives the same bits (tested): the arithmetic is one
-/// source, element-wise IEEE operations without FMA; they differ in how the data moves.
+/// source, element-wise IEEE operations without FMA; they differ in how the data moves and in how
+/// the instructions are encoded.
 enum class DeformPath {
-    best,      ///< AVX2 when the processor has it (checked once), else portable
+    /// AVX-512 (F and VL) when the processor has it (checked once): the AVX2 code in EVEX
+    /// encoding, fewer instructions; else AVX2 when it has that; else portable
+    best,
     portable,  ///< the baseline build (SSE2 on x86-64)
     /// portable, and each chunk's normals in a pass of their own after its positions (not
     /// interleaved block by block): the plain path the others are tested against
     reference,
+    avx2,  ///< AVX2 when the processor has it, even where it has AVX-512; else portable
 };
 
 /// How the job writes its outputs. The values are the same bits either way.
