@@ -172,12 +172,58 @@ struct Avx512Isa {
                                                                               Lanes8& result) {
         Avx2Isa::inverse_sqrt(x, result);
     }
+
+    /// Output register r of the interleaving takes float 8r + i from x, y or z of lane
+    /// (8r + i) / 3: xy[r][i] indexes x (0–7) or y (8–15), z[r][i] is the lane of z, and bit i of
+    /// z_mask[r] says that float comes from z.
+    struct Interleave {
+        alignas(32) std::int32_t xy[3][8];
+        alignas(32) std::int32_t z[3][8];
+        std::uint8_t z_mask[3];
+    };
+    static constexpr Interleave interleave() {
+        Interleave t{};
+        for (int r = 0; r < 3; ++r)
+            for (int i = 0; i < 8; ++i) {
+                const int at = 8 * r + i, lane = at / 3, component = at % 3;
+                t.xy[r][i] = component == 1 ? 8 + lane : lane;
+                t.z[r][i] = lane;
+                if (component == 2) t.z_mask[r] = std::uint8_t(t.z_mask[r] | (1u << i));
+            }
+        return t;
+    }
+
+    // Eight x, y, z lanes interleaved in registers: a two-source permute and a masked permute a
+    // register (six, where AVX2 takes nine permutes and six blends), then stored as Avx2Isa does.
     template <bool streaming>
-    __attribute__((target("avx512f,avx512vl,avx2"))) static void store_points(const Lanes8& x,
-                                                                              const Lanes8& y,
-                                                                              const Lanes8& z,
+    __attribute__((target("avx512f,avx512vl,avx2"))) static void store_points(const Lanes8& xv,
+                                                                              const Lanes8& yv,
+                                                                              const Lanes8& zv,
                                                                               float* out) {
-        Avx2Isa::store_points<streaming>(x, y, z, out);
+        static constexpr Interleave table = interleave();
+        __m256 x, y, z;
+        std::memcpy(&x, &xv, sizeof x);
+        std::memcpy(&y, &yv, sizeof y);
+        std::memcpy(&z, &zv, sizeof z);
+        __m256 o[3];
+        for (int r = 0; r < 3; ++r)
+            o[r] = _mm256_mask_permutexvar_ps(
+                _mm256_permutex2var_ps(
+                    x, _mm256_load_si256(reinterpret_cast<const __m256i*>(table.xy[r])), y),
+                __mmask8(table.z_mask[r]),
+                _mm256_load_si256(reinterpret_cast<const __m256i*>(table.z[r])), z);
+        if constexpr (!streaming) {
+            for (int r = 0; r < 3; ++r)
+                _mm256_storeu_ps(out + 8 * r, o[r]);
+        } else if (reinterpret_cast<std::uintptr_t>(out) % 32 == 0) {
+            for (int r = 0; r < 3; ++r)
+                _mm256_stream_ps(out + 8 * r, o[r]);
+        } else {
+            for (int r = 0; r < 3; ++r) {
+                _mm_stream_ps(out + 8 * r, _mm256_castps256_ps128(o[r]));
+                _mm_stream_ps(out + 8 * r + 4, _mm256_extractf128_ps(o[r], 1));
+            }
+        }
     }
 };
 #endif
