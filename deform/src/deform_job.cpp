@@ -247,6 +247,25 @@ bool has_avx512() {
 #endif
 }
 
+/// Lanes [from, to) of a block's x, y, z interleaved to out (lane 0's point), a whole block
+/// streamed when `stream` (out 16-byte aligned). A block cut by its run or chunk is interleaved
+/// whole into a buffer and its part copied (indexing the vectors lane by lane would keep them in
+/// memory on every path).
+template <class Isa>
+inline void store_block(const Lanes8& x, const Lanes8& y, const Lanes8& z, bool stream, float* out,
+                        std::size_t from, std::size_t to) {
+    if (from == 0 && to == std::size_t(vector_lanes)) {
+        if (stream)
+            Isa::template store_points<true>(x, y, z, out);
+        else
+            Isa::template store_points<false>(x, y, z, out);
+        return;
+    }
+    float points[3 * vector_lanes];
+    Isa::template store_points<false>(x, y, z, points);
+    std::memcpy(out + 3 * from, points + 3 * from, 3 * (to - from) * sizeof(float));
+}
+
 /// One weight block: x = rest + Σ_k w_k d_k for its `lanes` vertices, the chain's controls
 /// broadcast and the weights one vector per row, summed in row order (the same bits on every
 /// path). w: (width + 3) rows of vector_lanes floats; chain: width control indices.
@@ -353,18 +372,7 @@ inline void normal_block(const GroupCofactors& c, std::size_t lane, bool fine, c
         y = usable ? my * scale : ny;
         z = usable ? mz * scale : nz;
     }
-    if (from == 0 && to == std::size_t(vector_lanes)) {
-        if (stream)
-            Isa::template store_points<true>(x, y, z, out);
-        else
-            Isa::template store_points<false>(x, y, z, out);
-        return;
-    }
-    for (std::size_t l = from; l < to; ++l) {
-        out[3 * l + 0] = x[l];
-        out[3 * l + 1] = y[l];
-        out[3 * l + 2] = z[l];
-    }
+    store_block<Isa>(x, y, z, stream, out, from, to);
 }
 
 // ---- A frame's work, chunk by chunk.
@@ -439,18 +447,7 @@ inline void chunk_pass(const FrameWork<Run>& work, std::size_t chunk) {
                 blend_block(work.weights + r.weight_offset + block * (width + 3) * lanes, chain,
                             width, work.controls, x, y, z);
                 float* const out = work.positions + 3 * v0;
-                if (from == 0 && to == lanes) {
-                    if (work.stream_positions)
-                        Isa::template store_points<true>(x, y, z, out);
-                    else
-                        Isa::template store_points<false>(x, y, z, out);
-                } else {
-                    for (std::size_t l = from; l < to; ++l) {
-                        out[3 * l + 0] = x[l];
-                        out[3 * l + 1] = y[l];
-                        out[3 * l + 2] = z[l];
-                    }
-                }
+                store_block<Isa>(x, y, z, work.stream_positions, out, from, to);
             }
             if constexpr (normals) {
                 const std::size_t lane = entry & entry_lane_mask;
