@@ -35,10 +35,6 @@ inline void load8(const float* p, Lanes8& v) {
     std::memcpy(&v, p, sizeof v);
 }
 
-inline void splat8(float x, Lanes8& v) {
-    v = Lanes8{x, x, x, x, x, x, x, x};
-}
-
 // out[3l..3l+2] = (x[l], y[l], z[l]) for the 8 lanes: with streaming stores (out 16-byte
 // aligned) or plain unaligned ones.
 template <bool streaming>
@@ -269,6 +265,7 @@ inline void store_block(const Lanes8& x, const Lanes8& y, const Lanes8& z, bool 
 /// One weight block: x = rest + Σ_k w_k d_k for its `lanes` vertices, the chain's controls
 /// broadcast and the weights one vector per row, summed in row order (the same bits on every
 /// path). w: (width + 3) rows of vector_lanes floats; chain: width control indices.
+template <class Isa>
 inline void blend_block(const float* w, const std::uint32_t* chain, std::size_t width,
                         const float* controls, Lanes8& x, Lanes8& y, Lanes8& z) {
     Lanes8 ax{}, ay{}, az{}, wk;
@@ -299,6 +296,7 @@ struct GroupCofactors {
 
 /// gradient: 3·width rows of group_blocks floats (see normal_groups.hpp); chain: width control
 /// indices. Summed in row order, so the same bits on every path.
+template <class Isa>
 inline void group_cofactors(const float* gradient, const std::uint32_t* chain, std::size_t width,
                             const float* controls, GroupCofactors& out) {
     static_assert(group_blocks == 8, "the gradient rows are one 8-float vector");
@@ -334,6 +332,26 @@ inline void group_cofactors(const float* gradient, const std::uint32_t* chain, s
     std::memcpy(out.still, &still, sizeof out.still);
 }
 
+/// x, y, z ← normalize(M·n) for the rest normals n = (x, y, z), or n itself where M·n vanishes
+/// or overflows, or where `moving` is false. M: its 9 entries as in GroupCofactors::m, each one
+/// vector (a map per lane) or one float (a block's map, which the multiplies take as a broadcast
+/// operand): the same operations in the same order either way.
+template <class Isa, class Entry>
+inline void turn_normals(const Entry (&m)[9], const Mask8& moving, Lanes8& x, Lanes8& y,
+                         Lanes8& z) {
+    const Lanes8 nx = x, ny = y, nz = z;
+    const Lanes8 mx = m[0] * nx + m[3] * ny + m[6] * nz;
+    const Lanes8 my = m[1] * nx + m[4] * ny + m[7] * nz;
+    const Lanes8 mz = m[2] * nx + m[5] * ny + m[8] * nz;
+    const Lanes8 squared = mx * mx + my * my + mz * mz;
+    Lanes8 scale;
+    Isa::inverse_sqrt(squared, scale);
+    const Mask8 usable = moving & (squared > 0.0f) & (squared <= FLT_MAX);
+    x = usable ? mx * scale : nx;
+    y = usable ? my * scale : ny;
+    z = usable ? mz * scale : nz;
+}
+
 /// The normals of one block: normalize(M·n) for its 8 rest normals (rest: 3 rows x, y, z of
 /// vector_lanes floats), the rest normal itself where M = I (bit for bit) or where M·n vanishes or
 /// overflows. M is lane `lane` of the group's maps for every vertex of a coarse block, or, for a
@@ -343,34 +361,22 @@ inline void group_cofactors(const float* gradient, const std::uint32_t* chain, s
 template <class Isa>
 inline void normal_block(const GroupCofactors& c, std::size_t lane, bool fine, const float* rest,
                          bool stream, float* out, std::size_t from, std::size_t to) {
-    Lanes8 nx, ny, nz;
-    load8(rest, nx);
-    load8(rest + vector_lanes, ny);
-    load8(rest + 2 * vector_lanes, nz);
-    Lanes8 x = nx, y = ny, z = nz;
-    if (fine || !c.still[lane]) {
-        Lanes8 m[9]{};
+    Lanes8 x, y, z;
+    load8(rest, x);
+    load8(rest + vector_lanes, y);
+    load8(rest + 2 * vector_lanes, z);
+    if (fine) {
+        Lanes8 m[9];
+        for (int e = 0; e < 9; ++e)
+            load8(c.m[e], m[e]);
         Mask8 moving;
-        if (fine) {
-            for (int e = 0; e < 9; ++e)
-                load8(c.m[e], m[e]);
-            std::memcpy(&moving, c.still, sizeof moving);
-            moving = ~moving;
-        } else {
-            for (int e = 0; e < 9; ++e)
-                splat8(c.m[e][lane], m[e]);
-            moving = Mask8{} - 1;
-        }
-        const Lanes8 mx = m[0] * nx + m[3] * ny + m[6] * nz;
-        const Lanes8 my = m[1] * nx + m[4] * ny + m[7] * nz;
-        const Lanes8 mz = m[2] * nx + m[5] * ny + m[8] * nz;
-        const Lanes8 squared = mx * mx + my * my + mz * mz;
-        Lanes8 scale;
-        Isa::inverse_sqrt(squared, scale);
-        const Mask8 usable = moving & (squared > 0.0f) & (squared <= FLT_MAX);
-        x = usable ? mx * scale : nx;
-        y = usable ? my * scale : ny;
-        z = usable ? mz * scale : nz;
+        std::memcpy(&moving, c.still, sizeof moving);
+        turn_normals<Isa>(m, ~moving, x, y, z);
+    } else if (!c.still[lane]) {
+        float m[9];
+        for (int e = 0; e < 9; ++e)
+            m[e] = c.m[e][lane];
+        turn_normals<Isa>(m, Mask8{} - 1, x, y, z);
     }
     store_block<Isa>(x, y, z, stream, out, from, to);
 }
@@ -439,13 +445,13 @@ inline void chunk_pass(const FrameWork<Run>& work, std::size_t chunk) {
                     work.groups + std::size_t{entry >> entry_offset_shift} * group_offset_unit;
                 if (at != group) {
                     group = at;
-                    group_cofactors(group, chain, width, work.controls, cofactors);
+                    group_cofactors<Isa>(group, chain, width, work.controls, cofactors);
                 }
             }
             if constexpr (positions) {
                 Lanes8 x, y, z;
-                blend_block(work.weights + r.weight_offset + block * (width + 3) * lanes, chain,
-                            width, work.controls, x, y, z);
+                blend_block<Isa>(work.weights + r.weight_offset + block * (width + 3) * lanes,
+                                 chain, width, work.controls, x, y, z);
                 float* const out = work.positions + 3 * v0;
                 store_block<Isa>(x, y, z, work.stream_positions, out, from, to);
             }
