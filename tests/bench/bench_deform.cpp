@@ -2,7 +2,8 @@
 // memory-bandwidth bound measured in the same run (bytes the frame must stream ÷ the bandwidth of
 // a triad run between the frames), as the ratio of the medians and as the median of each frame's
 // ratio to the triad pass right after it. The job is bandwidth-bound by design; the goal is ≤ 1.3×
-// the bound.
+// the bound. Frames of DeformPath::best (AVX-512 where the processor has it) and of
+// DeformPath::avx2 alternate, so the two paths are compared on the same machine's minute.
 // --smoke: a small tree, a few frames.
 
 #include <omp.h>
@@ -100,9 +101,10 @@ void animate(const Binding& binding, float height, int frame, std::vector<float>
     }
 }
 
-// One rig: frames with normals, frames of positions only and triad passes alternate, `repeats`
-// of each (after one of each to warm up); medians. The bound of a frame is the bytes it must
-// stream ÷ the triad's bandwidth measured between those frames.
+// One rig: frames with normals, frames of positions only (each by the best path and by the AVX2
+// path) and triad passes alternate, `repeats` of each (after one of each to warm up); medians. The
+// bound of a frame is the bytes it must stream ÷ the triad's bandwidth measured between those
+// frames.
 void run_case(const TreeModel& model, const char* label, int depth, int segments, int threads,
               int repeats, Triad& triad) {
     CageRigOptions rig_options;
@@ -121,16 +123,22 @@ void run_case(const TreeModel& model, const char* label, int depth, int segments
     const float height = tree_height(model);
     std::vector<float> controls(3 * binding->control_count());
     std::vector<float> positions(3 * binding->vertex_count()), normals(positions.size());
-    std::vector<double> wall[3], cpu[3];  // with normals, positions only, triad
+    // Frame kinds: with normals and positions only by DeformPath::best, the same by
+    // DeformPath::avx2; then the triad.
+    constexpr int kinds = 4, triad_kind = kinds;
+    const auto with_normals = [](int kind) { return kind % 2 == 0; };
+    const auto path = [](int kind) { return kind < 2 ? DeformPath::best : DeformPath::avx2; };
+    std::vector<double> wall[kinds + 1], cpu[kinds + 1];
     for (int frame = 0; frame <= repeats; ++frame) {
         animate(*binding, height, frame, controls);
-        for (int kind = 0; kind < 2; ++kind) {
+        for (int kind = 0; kind < kinds; ++kind) {
             DeformJob job;
             job.binding = &*binding;
             job.controls = controls;
             job.positions = positions;
-            if (kind == 0) job.normals = normals;
+            if (with_normals(kind)) job.normals = normals;
             job.threads = threads;
+            job.path = path(kind);
             const double start = wall_seconds(), start_cpu = thread_cpu_seconds();
             if (!job.Run()) std::exit(1);
             if (frame == 0) continue;
@@ -140,19 +148,18 @@ void run_case(const TreeModel& model, const char* label, int depth, int segments
         double triad_wall = 0.0, triad_cpu = 0.0;
         triad.run(threads, triad_wall, triad_cpu);
         if (frame == 0) continue;
-        wall[2].push_back(triad_wall);
-        cpu[2].push_back(triad_cpu);
+        wall[triad_kind].push_back(triad_wall);
+        cpu[triad_kind].push_back(triad_cpu);
     }
     const std::string name = std::string(label) + " D=" + std::to_string(depth) +
                              " S=" + std::to_string(segments) + " " + std::to_string(threads) + "T";
-    const double bandwidth = triad.bytes() / bench::median(wall[2]);
+    const double bandwidth = triad.bytes() / bench::median(wall[triad_kind]);
     bench::report(name + ": triad between the frames", bandwidth / 1e9, "GB/s");
     for (int kind = 0; kind < 2; ++kind) {
-        const bool with_normals = kind == 0;
-        const double bytes = double(binding->frame_traffic_bytes(with_normals));
+        const double bytes = double(binding->frame_traffic_bytes(with_normals(kind)));
         const double bound = bytes / bandwidth;
         const double seconds = bench::median(wall[kind]);
-        const std::string case_name = name + (with_normals ? " pos+normals" : " positions");
+        const std::string case_name = name + (with_normals(kind) ? " pos+normals" : " positions");
         bench::report(case_name + ": frame (median)", seconds * 1e3, "ms");
         bench::report(case_name + ": bytes per vertex", bytes / double(binding->vertex_count()),
                       "B");
@@ -163,17 +170,28 @@ void run_case(const TreeModel& model, const char* label, int depth, int segments
         // frame and the triad next to it see the same, where the two medians may not.
         std::vector<double> paired(wall[kind].size());
         for (std::size_t i = 0; i < paired.size(); ++i)
-            paired[i] = wall[kind][i] / (bytes / (triad.bytes() / wall[2][i]));
+            paired[i] = wall[kind][i] / (bytes / (triad.bytes() / wall[triad_kind][i]));
         bench::report(case_name + ": frame / bound, paired (median)", bench::median(paired), "x");
         if (threads == 1) {
             // On a machine shared with other work a single-threaded frame's CPU time is what it
             // would take alone (it excludes the time the thread waits for a core).
-            const double cpu_bandwidth = triad.bytes() / bench::median(cpu[2]);
+            const double cpu_bandwidth = triad.bytes() / bench::median(cpu[triad_kind]);
             const double frame_cpu = bench::median(cpu[kind]);
             bench::report(case_name + ": frame CPU time (median)", frame_cpu * 1e3, "ms");
             bench::report(case_name + ": frame CPU time / CPU-time bound",
                           frame_cpu / (bytes / cpu_bandwidth), "x");
         }
+        // The AVX2 path's frames of the same kind, run right after these: its frame ÷ bound, and
+        // the best path's time ÷ its time frame by frame (median; 1 where best is AVX2).
+        const int avx2 = kind + 2;
+        bench::report(case_name + ": AVX2 path, frame / bound", bench::median(wall[avx2]) / bound,
+                      "x");
+        std::vector<double> speed(wall[kind].size());
+        for (std::size_t i = 0; i < speed.size(); ++i)
+            speed[i] = (threads == 1 ? cpu[kind][i] / cpu[avx2][i] : wall[kind][i] / wall[avx2][i]);
+        bench::report(case_name + (threads == 1 ? ": best / AVX2 path, CPU time, paired (median)"
+                                                : ": best / AVX2 path, paired (median)"),
+                      bench::median(speed), "x");
     }
     bench::report(name + ": normals' share (median difference)",
                   (bench::median(wall[0]) - bench::median(wall[1])) * 1e3, "ms");
