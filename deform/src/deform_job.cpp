@@ -264,7 +264,9 @@ inline void store_block(const Lanes8& x, const Lanes8& y, const Lanes8& z, bool 
 
 /// One weight block: x = rest + Σ_k w_k d_k for its `lanes` vertices, the chain's controls
 /// broadcast and the weights one vector per row, summed in row order (the same bits on every
-/// path). w: (width + 3) rows of vector_lanes floats; chain: width control indices.
+/// path). w: (width + 3) rows of vector_lanes floats; chain: width control indices. Like every
+/// kernel here, a template on the instruction set, so that each build gets its own copy (never a
+/// baseline one called from the AVX code).
 template <class Isa>
 inline void blend_block(const float* w, const std::uint32_t* chain, std::size_t width,
                         const float* controls, Lanes8& x, Lanes8& y, Lanes8& z) {

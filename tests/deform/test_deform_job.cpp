@@ -642,11 +642,12 @@ TEST(DeformJob, NormalsOfAnAffinelyMappedSphereFollowCofactor) {
 
 // Every DeformPath on 1 and 2 threads gives the same bits, positions and normals. The plain
 // reference path computes each chunk's normals in a pass of their own after its positions, with
-// the baseline instructions; the best path interleaves positions and normals block by block and
-// moves the data with AVX2. The meshes cover coarse blocks (one gradient per block, the long
-// tube) and fine ones (a gradient per vertex: the apple's collars and coarse twigs), groups
-// that span two chunks of 16384 vertices, runs that start inside a block of 8 (the apple's
-// branches), and a last block with fewer than 8 vertices.
+// the baseline instructions; the others interleave positions and normals block by block, and the
+// best (AVX-512 where the processor has it) and AVX2 paths move the data with their own permutes.
+// The meshes cover coarse blocks (one gradient per block, the long tube) and fine ones (a gradient
+// per vertex: the apple's collars and coarse twigs), groups that span two chunks of 16384 vertices,
+// runs that start inside a block of 8 (the apple's branches), and a last block with fewer than 8
+// vertices.
 TEST(DeformJob, EveryPathGivesTheSameBits) {
     const Mesh long_tube = tube(37, 1101, 0.5f, 40.0f);
     ASSERT_GT(long_tube.vertex_count(), 2u * 16384u);
