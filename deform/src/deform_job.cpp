@@ -80,6 +80,8 @@ void store_fence() {
 
 /// The baseline build (SSE2 on x86-64).
 struct PortableIsa {
+    /// Controls from a SplatControls table (a broadcast costs instructions here).
+    static constexpr bool splat_controls = true;
     /// 1/√x lane by lane, correctly rounded: SSE four at a time, or scalar.
     static void inverse_sqrt(const Lanes8& x, Lanes8& result) {
         float in[vector_lanes], out[vector_lanes];
@@ -108,6 +110,7 @@ struct PortableIsa {
 #if TREECAGE_X86
 /// AVX2 (no FMA: -ffp-contract=off holds here too), with the data moved by hand.
 struct Avx2Isa {
+    static constexpr bool splat_controls = true;
     __attribute__((target("avx2"))) static void inverse_sqrt(const Lanes8& x, Lanes8& result) {
         __m256 v;
         std::memcpy(&v, &x, sizeof v);
@@ -164,6 +167,9 @@ struct Avx2Isa {
 /// own, and the compiler has 32 vector registers. The same instructions lane by lane (no FMA), so
 /// the same bits.
 struct Avx512Isa {
+    /// Controls looked up: the multiplies broadcast them from memory ({1to8}) for nothing, where a
+    /// SplatControls table measured 0–8 % slower.
+    static constexpr bool splat_controls = false;
     __attribute__((target("avx512f,avx512vl,avx2"))) static void inverse_sqrt(const Lanes8& x,
                                                                               Lanes8& result) {
         Avx2Isa::inverse_sqrt(x, result);
@@ -262,21 +268,49 @@ inline void store_block(const Lanes8& x, const Lanes8& y, const Lanes8& z, bool 
     std::memcpy(out + 3 * from, points + 3 * from, 3 * (to - from) * sizeof(float));
 }
 
+/// A run's chain of controls as the kernels read it: d(k, c) is component c of its k-th control.
+/// ChainControls looks each control up (an index load and an address computation a control, and
+/// a broadcast per component); SplatControls holds every component broadcast to a vector, filled
+/// once per run, so that a multiply takes it as a plain memory operand (AVX2: 5–9 % less time a
+/// frame with normals). The same floats either way, so the same bits.
+struct ChainControls {
+    const std::uint32_t* chain;
+    const float* controls;
+    float operator()(std::size_t k, int c) const {
+        return controls[3 * std::size_t{chain[k]} + std::size_t(c)];
+    }
+};
+
+/// Chains of up to this many controls (every rig up to D = 4, S = 7) use a SplatControls table:
+/// 12 KB on the stack.
+inline constexpr std::size_t splat_controls_max = 128;
+
+struct SplatControls {
+    Lanes8 d[splat_controls_max][3];
+    const Lanes8& operator()(std::size_t k, int c) const { return d[k][c]; }
+    void fill(const ChainControls& chain, std::size_t width) {
+        for (std::size_t k = 0; k < width; ++k)
+            for (int c = 0; c < 3; ++c) {
+                const float v = chain(k, c);
+                d[k][c] = Lanes8{v, v, v, v, v, v, v, v};
+            }
+    }
+};
+
 /// One weight block: x = rest + Σ_k w_k d_k for its `lanes` vertices, the chain's controls
 /// broadcast and the weights one vector per row, summed in row order (the same bits on every
-/// path). w: (width + 3) rows of vector_lanes floats; chain: width control indices. Like every
+/// path). w: (width + 3) rows of vector_lanes floats; d: the chain's width controls. Like every
 /// kernel here, a template on the instruction set, so that each build gets its own copy (never a
 /// baseline one called from the AVX code).
-template <class Isa>
-inline void blend_block(const float* w, const std::uint32_t* chain, std::size_t width,
-                        const float* controls, Lanes8& x, Lanes8& y, Lanes8& z) {
+template <class Isa, class Controls>
+inline void blend_block(const float* w, const Controls& d, std::size_t width, Lanes8& x, Lanes8& y,
+                        Lanes8& z) {
     Lanes8 ax{}, ay{}, az{}, wk;
     for (std::size_t k = 0; k < width; ++k) {
-        const float* d = controls + 3 * std::size_t{chain[k]};
         load8(w + k * vector_lanes, wk);
-        ax += wk * d[0];
-        ay += wk * d[1];
-        az += wk * d[2];
+        ax += wk * d(k, 0);
+        ay += wk * d(k, 1);
+        az += wk * d(k, 2);
     }
     Lanes8 rx, ry, rz;
     load8(w + width * vector_lanes, rx);
@@ -296,28 +330,27 @@ struct GroupCofactors {
     std::int32_t still[group_blocks];
 };
 
-/// gradient: 3·width rows of group_blocks floats (see normal_groups.hpp); chain: width control
-/// indices. Summed in row order, so the same bits on every path.
-template <class Isa>
-inline void group_cofactors(const float* gradient, const std::uint32_t* chain, std::size_t width,
-                            const float* controls, GroupCofactors& out) {
+/// gradient: 3·width rows of group_blocks floats (see normal_groups.hpp); d: the chain's width
+/// controls. Summed in row order, so the same bits on every path.
+template <class Isa, class Controls>
+inline void group_cofactors(const float* gradient, const Controls& d, std::size_t width,
+                            GroupCofactors& out) {
     static_assert(group_blocks == 8, "the gradient rows are one 8-float vector");
     Lanes8 g00{}, g01{}, g02{}, g10{}, g11{}, g12{}, g20{}, g21{}, g22{};
     for (std::size_t k = 0; k < width; ++k) {
-        const float* d = controls + 3 * std::size_t{chain[k]};
         Lanes8 gx, gy, gz;
         load8(gradient + (3 * k + 0) * group_blocks, gx);
         load8(gradient + (3 * k + 1) * group_blocks, gy);
         load8(gradient + (3 * k + 2) * group_blocks, gz);
-        g00 += gx * d[0];
-        g01 += gy * d[0];
-        g02 += gz * d[0];
-        g10 += gx * d[1];
-        g11 += gy * d[1];
-        g12 += gz * d[1];
-        g20 += gx * d[2];
-        g21 += gy * d[2];
-        g22 += gz * d[2];
+        g00 += gx * d(k, 0);
+        g01 += gy * d(k, 0);
+        g02 += gz * d(k, 0);
+        g10 += gx * d(k, 1);
+        g11 += gy * d(k, 1);
+        g12 += gz * d(k, 1);
+        g20 += gx * d(k, 2);
+        g21 += gy * d(k, 2);
+        g22 += gz * d(k, 2);
     }
     // The columns of J.
     const Lanes8 ax = g00 + 1.0f, ay = g10, az = g20;
@@ -405,6 +438,45 @@ struct FrameWork {
     bool stream_positions;               // positions 16-byte aligned: streaming stores
 };
 
+/// Vertices [lo, hi) of run r, block by block (see chunk_pass); d: the run's width controls.
+template <class Isa, bool positions, bool normals, class Run, class Controls>
+inline void run_blocks(const FrameWork<Run>& work, const Run& r, const Controls& d,
+                       std::size_t width, std::size_t lo, std::size_t hi) {
+    constexpr std::size_t lanes = block_lanes;
+    const std::size_t base = r.first_vertex - r.first_vertex % lanes;
+    const std::size_t end_block = (hi - base + lanes - 1) / lanes;
+    const float* group = nullptr;
+    GroupCofactors cofactors;
+    for (std::size_t block = (lo - base) / lanes; block < end_block; ++block) {
+        const std::size_t v0 = base + block * lanes;
+        const std::size_t from = std::max(v0, lo) - v0;
+        const std::size_t to = std::min(v0 + lanes, hi) - v0;
+        std::uint32_t entry = 0;
+        if constexpr (normals) {
+            // A new group: its normal maps, for all its blocks at once.
+            entry = work.block_entries[r.first_block + block];
+            const float* const at =
+                work.groups + std::size_t{entry >> entry_offset_shift} * group_offset_unit;
+            if (at != group) {
+                group = at;
+                group_cofactors<Isa>(group, d, width, cofactors);
+            }
+        }
+        if constexpr (positions) {
+            Lanes8 x, y, z;
+            blend_block<Isa>(work.weights + r.weight_offset + block * (width + 3) * lanes, d, width,
+                             x, y, z);
+            store_block<Isa>(x, y, z, work.stream_positions, work.positions + 3 * v0, from, to);
+        }
+        if constexpr (normals) {
+            const std::size_t lane = entry & entry_lane_mask;
+            normal_block<Isa>(cofactors, lane, (entry & fine_block_bit) != 0,
+                              group + 3 * width * group_blocks + 3 * lanes * lane,
+                              work.stream_normals, work.normals + 3 * v0, from, to);
+        }
+    }
+}
+
 /// Chunk `chunk` (vertices [chunk·deform_chunk_vertices, …)): with `positions`, its positions;
 /// with `normals`, its normals, group by group (a group's normal maps, then each block's
 /// positions and normals). A run's blocks are aligned to the vertex index (block b of a run
@@ -412,13 +484,13 @@ struct FrameWork {
 /// lies in one chunk and a whole block's outputs are aligned like the arrays.
 template <class Isa, bool positions, bool normals, class Run>
 inline void chunk_pass(const FrameWork<Run>& work, std::size_t chunk) {
-    constexpr std::size_t lanes = block_lanes;
     const std::size_t first = chunk * deform_chunk_vertices;
     const std::size_t last = std::min(work.vertex_count, first + deform_chunk_vertices);
     std::size_t run = static_cast<std::size_t>(
         std::upper_bound(work.runs, work.runs + work.run_count, first,
                          [](std::size_t v, const Run& r) { return v < r.first_vertex; }) -
         work.runs);
+    SplatControls splat;
     for (run = run == 0 ? 0 : run - 1; run < work.run_count && work.runs[run].first_vertex < last;
          ++run) {
         const Run& r = work.runs[run];
@@ -428,41 +500,15 @@ inline void chunk_pass(const FrameWork<Run>& work, std::size_t chunk) {
             chain = work.chain_controls + work.chain_offsets[r.chain];
             width = work.chain_offsets[r.chain + 1] - work.chain_offsets[r.chain];
         }
-        const std::size_t base = r.first_vertex - r.first_vertex % lanes;
         const std::size_t lo = std::max<std::size_t>(first, r.first_vertex);
         const std::size_t hi = std::min<std::size_t>(last, r.first_vertex + r.vertex_count);
         if (lo >= hi) continue;
-        const std::size_t end_block = (hi - base + lanes - 1) / lanes;
-        const float* group = nullptr;
-        GroupCofactors cofactors;
-        for (std::size_t block = (lo - base) / lanes; block < end_block; ++block) {
-            const std::size_t v0 = base + block * lanes;
-            const std::size_t from = std::max(v0, lo) - v0;
-            const std::size_t to = std::min(v0 + lanes, hi) - v0;
-            std::uint32_t entry = 0;
-            if constexpr (normals) {
-                // A new group: its normal maps, for all its blocks at once.
-                entry = work.block_entries[r.first_block + block];
-                const float* const at =
-                    work.groups + std::size_t{entry >> entry_offset_shift} * group_offset_unit;
-                if (at != group) {
-                    group = at;
-                    group_cofactors<Isa>(group, chain, width, work.controls, cofactors);
-                }
-            }
-            if constexpr (positions) {
-                Lanes8 x, y, z;
-                blend_block<Isa>(work.weights + r.weight_offset + block * (width + 3) * lanes,
-                                 chain, width, work.controls, x, y, z);
-                float* const out = work.positions + 3 * v0;
-                store_block<Isa>(x, y, z, work.stream_positions, out, from, to);
-            }
-            if constexpr (normals) {
-                const std::size_t lane = entry & entry_lane_mask;
-                normal_block<Isa>(cofactors, lane, (entry & fine_block_bit) != 0,
-                                  group + 3 * width * group_blocks + 3 * lanes * lane,
-                                  work.stream_normals, work.normals + 3 * v0, from, to);
-            }
+        const ChainControls indexed{chain, work.controls};
+        if (Isa::splat_controls && width <= splat_controls_max) {
+            splat.fill(indexed, width);
+            run_blocks<Isa, positions, normals>(work, r, splat, width, lo, hi);
+        } else {
+            run_blocks<Isa, positions, normals>(work, r, indexed, width, lo, hi);
         }
     }
 }

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <cstdint>
@@ -646,8 +647,9 @@ TEST(DeformJob, NormalsOfAnAffinelyMappedSphereFollowCofactor) {
 // best (AVX-512 where the processor has it) and AVX2 paths move the data with their own permutes.
 // The meshes cover coarse blocks (one gradient per block, the long tube) and fine ones (a gradient
 // per vertex: the apple's collars and coarse twigs), groups that span two chunks of 16384 vertices,
-// runs that start inside a block of 8 (the apple's branches), and a last block with fewer than 8
-// vertices.
+// runs that start inside a block of 8 (the apple's branches), a last block with fewer than 8
+// vertices, and chains longer than the paths' per-run table of broadcast controls (128: the small
+// tree with S = 16, whose limbs have 2 × 68 controls), which are then looked up control by control.
 TEST(DeformJob, EveryPathGivesTheSameBits) {
     const Mesh long_tube = tube(37, 1101, 0.5f, 40.0f);
     ASSERT_GT(long_tube.vertex_count(), 2u * 16384u);
@@ -658,10 +660,14 @@ TEST(DeformJob, EveryPathGivesTheSameBits) {
     const Binding tree_binding = bind(model.mesh, model, 2, 1, 0.2f);
     const Mesh sphere = icosphere(3);
     const Binding sphere_binding = bind_in_box(sphere);
+    const TreeModel small = test::small_tree();
+    const Binding long_chains = bind(small.mesh, small, 2, 16, 0.2f);
+    ASSERT_GT(long_chains.max_weights_per_vertex(), 128u);
     const std::tuple<const char*, const Binding*, const Mesh*, float> cases[] = {
         {"tube", &tube_binding, &long_tube, 40.0f},
         {"apple", &tree_binding, &model.mesh, tree_height(model)},
-        {"icosphere", &sphere_binding, &sphere, 2.0f}};
+        {"icosphere", &sphere_binding, &sphere, 2.0f},
+        {"small tree, S = 16", &long_chains, &small.mesh, tree_height(small)}};
     for (const auto& [name, binding, mesh, size] : cases) {
         // Every cage vertex moved on its own: not an affine map.
         const std::vector<float> controls = busy_controls(*binding, size);
@@ -675,6 +681,23 @@ TEST(DeformJob, EveryPathGivesTheSameBits) {
                 EXPECT_TRUE(same_bits(frame.normals, reference.normals))
                     << name << ", path " << int(path) << ", " << threads << " threads";
             }
+        // The positions are the binding's own sums (rest + Σ weight · control, in double): the
+        // long chains are checked against something other than the paths' shared code.
+        double worst = 0.0;
+        std::vector<std::uint32_t> indices(binding->max_weights_per_vertex());
+        std::vector<float> weights(indices.size());
+        for (std::uint32_t v = 0; v < binding->vertex_count(); ++v) {
+            std::array<float, 3> rest;
+            binding->rest_position(v, rest);
+            const std::size_t n = binding->vertex_weights(v, indices, weights);
+            for (int c = 0; c < 3; ++c) {
+                double x = rest[c];
+                for (std::size_t i = 0; i < n; ++i)
+                    x += double(weights[i]) * double(controls[3 * std::size_t{indices[i]} + c]);
+                worst = std::max(worst, std::abs(x - double(reference.positions[3 * v + c])));
+            }
+        }
+        EXPECT_LT(worst, 1e-5 * double(size)) << name;
         // The normals did turn (the comparison is not between rest normals), and stay unit.
         float turned = 0.0f, off_unit = 0.0f;
         for (std::size_t v = 0; v < mesh->vertex_count(); ++v) {
