@@ -70,7 +70,8 @@ struct DeformJob {
     /// Checks the job: a binding, spans of the right sizes that do not overlap, finite controls.
     /// The message says which field is wrong and, for a NaN, which cage vertex.
     Status Validate() const;
-    /// Validate(), then deform. Allocates nothing.
+    /// Validate(), then deform. Allocates nothing; each thread uses about 13 KB of stack (a
+    /// run's controls broadcast to vectors).
     Status Run() const;
 };
 
