@@ -23,48 +23,30 @@ namespace {
 
 constexpr int vector_lanes = int(block_lanes);
 
-// The arithmetic is written on 8-float vectors (GCC/Clang vector extensions): one AVX register
-// in the AVX2 build, two SSE registers in the portable one. Element-wise IEEE operations, no FMA
-// (-ffp-contract=off), so every path gives every lane the same bits.
+// The arithmetic is written on float vectors (GCC/Clang vector extensions) of each build's own
+// width, Isa::Lanes: 8 lanes (one AVX register, a whole weight block) in the AVX builds, 4 (one
+// SSE or NEON register, half a block) in the portable one, where an 8-lane vector would be kept in
+// memory between operations. Element-wise IEEE operations, no FMA (-ffp-contract=off), so every
+// path gives every lane the same bits.
 using Lanes8 = float __attribute__((vector_size(32)));
 using Mask8 = std::int32_t __attribute__((vector_size(32)));
+using Lanes4 = float __attribute__((vector_size(16)));
+using Mask4 = std::int32_t __attribute__((vector_size(16)));
+
+template <class V>
+inline constexpr std::size_t lanes_of = sizeof(V) / sizeof(float);
 
 // Vectors by reference only: returning one by value would change the ABI between the AVX and
 // the baseline code.
-inline void load8(const float* p, Lanes8& v) {
+template <class V>
+inline void load(const float* p, V& v) {
     std::memcpy(&v, p, sizeof v);
 }
 
-// out[3l..3l+2] = (x[l], y[l], z[l]) for the 8 lanes: with streaming stores (out 16-byte
-// aligned) or plain unaligned ones.
-template <bool streaming>
-inline void store_interleaved(const float* x, const float* y, const float* z, float* out) {
-#if defined(__SSE2__)
-    const auto store = [](float* to, __m128 v) {
-        if constexpr (streaming)
-            _mm_stream_ps(to, v);
-        else
-            _mm_storeu_ps(to, v);
-    };
-    for (int h = 0; h < vector_lanes; h += 4) {
-        const __m128 vx = _mm_loadu_ps(x + h), vy = _mm_loadu_ps(y + h), vz = _mm_loadu_ps(z + h);
-        const __m128 lo = _mm_unpacklo_ps(vx, vy);                                  // x0 y0 x1 y1
-        const __m128 hi = _mm_unpackhi_ps(vx, vy);                                  // x2 y2 x3 y3
-        const __m128 zx = _mm_shuffle_ps(vz, lo, _MM_SHUFFLE(2, 2, 0, 0));          // z0 z0 x1 x1
-        const __m128 yz = _mm_shuffle_ps(lo, vz, _MM_SHUFFLE(1, 1, 3, 3));          // y1 y1 z1 z1
-        const __m128 zx3 = _mm_shuffle_ps(vz, hi, _MM_SHUFFLE(2, 2, 2, 2));         // z2 z2 x3 x3
-        const __m128 yz3 = _mm_shuffle_ps(hi, vz, _MM_SHUFFLE(3, 3, 3, 3));         // y3 y3 z3 z3
-        store(out + 3 * h, _mm_shuffle_ps(lo, zx, _MM_SHUFFLE(2, 0, 1, 0)));        // x0 y0 z0 x1
-        store(out + 3 * h + 4, _mm_shuffle_ps(yz, hi, _MM_SHUFFLE(1, 0, 2, 0)));    // y1 z1 x2 y2
-        store(out + 3 * h + 8, _mm_shuffle_ps(zx3, yz3, _MM_SHUFFLE(2, 0, 2, 0)));  // z2 x3 y3 z3
-    }
-#else
-    for (int l = 0; l < vector_lanes; ++l) {
-        out[3 * l + 0] = x[l];
-        out[3 * l + 1] = y[l];
-        out[3 * l + 2] = z[l];
-    }
-#endif
+template <class V>
+inline void splat(float x, V& v) {
+    for (std::size_t l = 0; l < lanes_of<V>; ++l)
+        v[l] = x;
 }
 
 void store_fence() {
@@ -78,38 +60,62 @@ void store_fence() {
 // normal_block below) is one source compiled for each, element-wise IEEE operations without FMA,
 // so all give every lane the same bits.
 
-/// The baseline build (SSE2 on x86-64).
+/// The baseline build (SSE2 on x86-64, plain vector code elsewhere): half a block at a time.
 struct PortableIsa {
+    using Lanes = Lanes4;
+    using Mask = Mask4;
     /// Controls from a SplatControls table (a broadcast costs instructions here).
     static constexpr bool splat_controls = true;
-    /// 1/√x lane by lane, correctly rounded: SSE four at a time, or scalar.
-    static void inverse_sqrt(const Lanes8& x, Lanes8& result) {
-        float in[vector_lanes], out[vector_lanes];
-        std::memcpy(in, &x, sizeof in);
+    /// 1/√x lane by lane, correctly rounded.
+    static void inverse_sqrt(const Lanes4& x, Lanes4& result) {
 #if defined(__SSE2__)
-        for (int l = 0; l < vector_lanes; l += 4)
-            _mm_storeu_ps(out + l,
-                          _mm_div_ps(_mm_set1_ps(1.0f), _mm_sqrt_ps(_mm_loadu_ps(in + l))));
+        __m128 v;
+        std::memcpy(&v, &x, sizeof v);
+        v = _mm_div_ps(_mm_set1_ps(1.0f), _mm_sqrt_ps(v));
+        std::memcpy(&result, &v, sizeof v);
 #else
-        for (int l = 0; l < vector_lanes; ++l)
-            out[l] = 1.0f / std::sqrt(in[l]);
+        for (std::size_t l = 0; l < 4; ++l)
+            result[l] = 1.0f / std::sqrt(x[l]);
 #endif
-        std::memcpy(&result, out, sizeof out);
     }
-    /// out[3l..3l+2] = (x[l], y[l], z[l]); streaming needs out 16-byte aligned.
+    /// out[3l..3l+2] = (x[l], y[l], z[l]) for the 4 lanes; streaming needs out 16-byte aligned.
     template <bool streaming>
-    static void store_points(const Lanes8& x, const Lanes8& y, const Lanes8& z, float* out) {
-        float xs[vector_lanes], ys[vector_lanes], zs[vector_lanes];
-        std::memcpy(xs, &x, sizeof xs);
-        std::memcpy(ys, &y, sizeof ys);
-        std::memcpy(zs, &z, sizeof zs);
-        store_interleaved<streaming>(xs, ys, zs, out);
+    static void store_points(const Lanes4& xv, const Lanes4& yv, const Lanes4& zv, float* out) {
+#if defined(__SSE2__)
+        const auto store = [](float* to, __m128 v) {
+            if constexpr (streaming)
+                _mm_stream_ps(to, v);
+            else
+                _mm_storeu_ps(to, v);
+        };
+        __m128 vx, vy, vz;
+        std::memcpy(&vx, &xv, sizeof vx);
+        std::memcpy(&vy, &yv, sizeof vy);
+        std::memcpy(&vz, &zv, sizeof vz);
+        const __m128 lo = _mm_unpacklo_ps(vx, vy);                           // x0 y0 x1 y1
+        const __m128 hi = _mm_unpackhi_ps(vx, vy);                           // x2 y2 x3 y3
+        const __m128 zx = _mm_shuffle_ps(vz, lo, _MM_SHUFFLE(2, 2, 0, 0));   // z0 z0 x1 x1
+        const __m128 yz = _mm_shuffle_ps(lo, vz, _MM_SHUFFLE(1, 1, 3, 3));   // y1 y1 z1 z1
+        const __m128 zx3 = _mm_shuffle_ps(vz, hi, _MM_SHUFFLE(2, 2, 2, 2));  // z2 z2 x3 x3
+        const __m128 yz3 = _mm_shuffle_ps(hi, vz, _MM_SHUFFLE(3, 3, 3, 3));  // y3 y3 z3 z3
+        store(out, _mm_shuffle_ps(lo, zx, _MM_SHUFFLE(2, 0, 1, 0)));         // x0 y0 z0 x1
+        store(out + 4, _mm_shuffle_ps(yz, hi, _MM_SHUFFLE(1, 0, 2, 0)));     // y1 z1 x2 y2
+        store(out + 8, _mm_shuffle_ps(zx3, yz3, _MM_SHUFFLE(2, 0, 2, 0)));   // z2 x3 y3 z3
+#else
+        for (std::size_t l = 0; l < 4; ++l) {
+            out[3 * l + 0] = xv[l];
+            out[3 * l + 1] = yv[l];
+            out[3 * l + 2] = zv[l];
+        }
+#endif
     }
 };
 
 #if TREECAGE_X86
 /// AVX2 (no FMA: -ffp-contract=off holds here too), with the data moved by hand.
 struct Avx2Isa {
+    using Lanes = Lanes8;
+    using Mask = Mask8;
     static constexpr bool splat_controls = true;
     __attribute__((target("avx2"))) static void inverse_sqrt(const Lanes8& x, Lanes8& result) {
         __m256 v;
@@ -167,6 +173,8 @@ struct Avx2Isa {
 /// own, and the compiler has 32 vector registers. The same instructions lane by lane (no FMA), so
 /// the same bits.
 struct Avx512Isa {
+    using Lanes = Lanes8;
+    using Mask = Mask8;
     /// Controls looked up: the multiplies broadcast them from memory ({1to8}) for nothing, where a
     /// SplatControls table measured 0–8 % slower.
     static constexpr bool splat_controls = false;
@@ -249,21 +257,21 @@ bool has_avx512() {
 #endif
 }
 
-/// Lanes [from, to) of a block's x, y, z interleaved to out (lane 0's point), a whole block
-/// streamed when `stream` (out 16-byte aligned). A block cut by its run or chunk is interleaved
-/// whole into a buffer and its part copied (indexing the vectors lane by lane would keep them in
+/// Lanes [from, to) of x, y, z (Isa::Lanes) interleaved to out (lane 0's point), all of them
+/// streamed when `stream` (out 16-byte aligned). Cut by its run or chunk, they are interleaved
+/// whole into a buffer and their part copied (indexing the vectors lane by lane would keep them in
 /// memory on every path).
-template <class Isa>
-inline void store_block(const Lanes8& x, const Lanes8& y, const Lanes8& z, bool stream, float* out,
-                        std::size_t from, std::size_t to) {
-    if (from == 0 && to == std::size_t(vector_lanes)) {
+template <class Isa, class V>
+inline void store_part(const V& x, const V& y, const V& z, bool stream, float* out,
+                       std::size_t from, std::size_t to) {
+    if (from == 0 && to == lanes_of<V>) {
         if (stream)
             Isa::template store_points<true>(x, y, z, out);
         else
             Isa::template store_points<false>(x, y, z, out);
         return;
     }
-    float points[3 * vector_lanes];
+    float points[3 * lanes_of<V>];
     Isa::template store_points<false>(x, y, z, points);
     std::memcpy(out + 3 * from, points + 3 * from, 3 * (to - from) * sizeof(float));
 }
@@ -282,40 +290,38 @@ struct ChainControls {
 };
 
 /// Chains of up to this many controls (every rig up to D = 4, S = 7) use a SplatControls table:
-/// 12 KB on the stack.
+/// 12 KB on the stack (6 KB in the portable build).
 inline constexpr std::size_t splat_controls_max = 128;
 
+template <class V>
 struct SplatControls {
-    Lanes8 d[splat_controls_max][3];
-    const Lanes8& operator()(std::size_t k, int c) const { return d[k][c]; }
+    V d[splat_controls_max][3];
+    const V& operator()(std::size_t k, int c) const { return d[k][c]; }
     void fill(const ChainControls& chain, std::size_t width) {
         for (std::size_t k = 0; k < width; ++k)
-            for (int c = 0; c < 3; ++c) {
-                const float v = chain(k, c);
-                d[k][c] = Lanes8{v, v, v, v, v, v, v, v};
-            }
+            for (int c = 0; c < 3; ++c)
+                splat(chain(k, c), d[k][c]);
     }
 };
 
-/// One weight block: x = rest + Σ_k w_k d_k for its `lanes` vertices, the chain's controls
-/// broadcast and the weights one vector per row, summed in row order (the same bits on every
-/// path). w: (width + 3) rows of vector_lanes floats; d: the chain's width controls. Like every
-/// kernel here, a template on the instruction set, so that each build gets its own copy (never a
-/// baseline one called from the AVX code).
-template <class Isa, class Controls>
-inline void blend_block(const float* w, const Controls& d, std::size_t width, Lanes8& x, Lanes8& y,
-                        Lanes8& z) {
-    Lanes8 ax{}, ay{}, az{}, wk;
+/// A weight block's vertices, Isa::Lanes of them from w: x = rest + Σ_k w_k d_k, the chain's
+/// controls broadcast and the weights one vector per row, summed in row order (the same bits on
+/// every path). w: the first of the block's (width + 3) rows of vector_lanes floats, at the part's
+/// lane; d: the chain's width controls. Like every kernel here, a template on the instruction set,
+/// so that each build gets its own copy (never a baseline one called from the AVX code).
+template <class Isa, class Controls, class V = typename Isa::Lanes>
+inline void blend_block(const float* w, const Controls& d, std::size_t width, V& x, V& y, V& z) {
+    V ax{}, ay{}, az{}, wk;
     for (std::size_t k = 0; k < width; ++k) {
-        load8(w + k * vector_lanes, wk);
+        load(w + k * vector_lanes, wk);
         ax += wk * d(k, 0);
         ay += wk * d(k, 1);
         az += wk * d(k, 2);
     }
-    Lanes8 rx, ry, rz;
-    load8(w + width * vector_lanes, rx);
-    load8(w + (width + 1) * vector_lanes, ry);
-    load8(w + (width + 2) * vector_lanes, rz);
+    V rx, ry, rz;
+    load(w + width * vector_lanes, rx);
+    load(w + (width + 1) * vector_lanes, ry);
+    load(w + (width + 2) * vector_lanes, rz);
     x = ax + rx;
     y = ay + ry;
     z = az + rz;
@@ -330,18 +336,18 @@ struct GroupCofactors {
     std::int32_t still[group_blocks];
 };
 
-/// gradient: 3·width rows of group_blocks floats (see normal_groups.hpp); d: the chain's width
-/// controls. Summed in row order, so the same bits on every path.
+/// Lanes [p, p + Isa::Lanes) of a group's normal maps; gradient: the group's rows at lane p.
 template <class Isa, class Controls>
-inline void group_cofactors(const float* gradient, const Controls& d, std::size_t width,
-                            GroupCofactors& out) {
-    static_assert(group_blocks == 8, "the gradient rows are one 8-float vector");
-    Lanes8 g00{}, g01{}, g02{}, g10{}, g11{}, g12{}, g20{}, g21{}, g22{};
+inline void group_cofactors_part(const float* gradient, const Controls& d, std::size_t width,
+                                 GroupCofactors& out, std::size_t p) {
+    using V = typename Isa::Lanes;
+    using M = typename Isa::Mask;
+    V g00{}, g01{}, g02{}, g10{}, g11{}, g12{}, g20{}, g21{}, g22{};
     for (std::size_t k = 0; k < width; ++k) {
-        Lanes8 gx, gy, gz;
-        load8(gradient + (3 * k + 0) * group_blocks, gx);
-        load8(gradient + (3 * k + 1) * group_blocks, gy);
-        load8(gradient + (3 * k + 2) * group_blocks, gz);
+        V gx, gy, gz;
+        load(gradient + (3 * k + 0) * group_blocks, gx);
+        load(gradient + (3 * k + 1) * group_blocks, gy);
+        load(gradient + (3 * k + 2) * group_blocks, gz);
         g00 += gx * d(k, 0);
         g01 += gy * d(k, 0);
         g02 += gz * d(k, 0);
@@ -353,67 +359,79 @@ inline void group_cofactors(const float* gradient, const Controls& d, std::size_
         g22 += gz * d(k, 2);
     }
     // The columns of J.
-    const Lanes8 ax = g00 + 1.0f, ay = g10, az = g20;
-    const Lanes8 bx = g01, by = g11 + 1.0f, bz = g21;
-    const Lanes8 cx = g02, cy = g12, cz = g22 + 1.0f;
-    const Lanes8 m[9] = {by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx,   // b × c
-                         cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax,   // c × a
-                         ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx};  // a × b
+    const V ax = g00 + 1.0f, ay = g10, az = g20;
+    const V bx = g01, by = g11 + 1.0f, bz = g21;
+    const V cx = g02, cy = g12, cz = g22 + 1.0f;
+    const V m[9] = {by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx,   // b × c
+                    cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax,   // c × a
+                    ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx};  // a × b
     for (int e = 0; e < 9; ++e)
-        std::memcpy(out.m[e], &m[e], sizeof out.m[e]);
-    const Mask8 still = (g00 == 0.0f) & (g01 == 0.0f) & (g02 == 0.0f) & (g10 == 0.0f) &
-                        (g11 == 0.0f) & (g12 == 0.0f) & (g20 == 0.0f) & (g21 == 0.0f) &
-                        (g22 == 0.0f);
-    std::memcpy(out.still, &still, sizeof out.still);
+        std::memcpy(out.m[e] + p, &m[e], sizeof m[e]);
+    const M still = (g00 == 0.0f) & (g01 == 0.0f) & (g02 == 0.0f) & (g10 == 0.0f) & (g11 == 0.0f) &
+                    (g12 == 0.0f) & (g20 == 0.0f) & (g21 == 0.0f) & (g22 == 0.0f);
+    std::memcpy(out.still + p, &still, sizeof still);
+}
+
+/// gradient: 3·width rows of group_blocks floats (see normal_groups.hpp); d: the chain's width
+/// controls. Summed in row order, so the same bits on every path.
+template <class Isa, class Controls>
+inline void group_cofactors(const float* gradient, const Controls& d, std::size_t width,
+                            GroupCofactors& out) {
+    using V = typename Isa::Lanes;
+    constexpr std::size_t part = lanes_of<V>;
+    static_assert(group_blocks % part == 0);
+    for (std::size_t p = 0; p < group_blocks; p += part)
+        group_cofactors_part<Isa>(gradient + p, d, width, out, p);
 }
 
 /// x, y, z ← normalize(M·n) for the rest normals n = (x, y, z), or n itself where M·n vanishes
 /// or overflows, or where `moving` is false. M: its 9 entries as in GroupCofactors::m, each one
 /// vector (a map per lane) or one float (a block's map, which the multiplies take as a broadcast
 /// operand): the same operations in the same order either way.
-template <class Isa, class Entry>
-inline void turn_normals(const Entry (&m)[9], const Mask8& moving, Lanes8& x, Lanes8& y,
-                         Lanes8& z) {
-    const Lanes8 nx = x, ny = y, nz = z;
-    const Lanes8 mx = m[0] * nx + m[3] * ny + m[6] * nz;
-    const Lanes8 my = m[1] * nx + m[4] * ny + m[7] * nz;
-    const Lanes8 mz = m[2] * nx + m[5] * ny + m[8] * nz;
-    const Lanes8 squared = mx * mx + my * my + mz * mz;
-    Lanes8 scale;
+template <class Isa, class Entry, class V = typename Isa::Lanes, class M = typename Isa::Mask>
+inline void turn_normals(const Entry (&m)[9], const M& moving, V& x, V& y, V& z) {
+    const V nx = x, ny = y, nz = z;
+    const V mx = m[0] * nx + m[3] * ny + m[6] * nz;
+    const V my = m[1] * nx + m[4] * ny + m[7] * nz;
+    const V mz = m[2] * nx + m[5] * ny + m[8] * nz;
+    const V squared = mx * mx + my * my + mz * mz;
+    V scale;
     Isa::inverse_sqrt(squared, scale);
-    const Mask8 usable = moving & (squared > 0.0f) & (squared <= FLT_MAX);
+    const M usable = moving & (squared > 0.0f) & (squared <= FLT_MAX);
     x = usable ? mx * scale : nx;
     y = usable ? my * scale : ny;
     z = usable ? mz * scale : nz;
 }
 
-/// The normals of one block: normalize(M·n) for its 8 rest normals (rest: 3 rows x, y, z of
-/// vector_lanes floats), the rest normal itself where M = I (bit for bit) or where M·n vanishes or
-/// overflows. M is lane `lane` of the group's maps for every vertex of a coarse block, or, for a
-/// fine block, each vertex's own (lanes = vertices). Writes vertices [from, to) of the block to
-/// out (the block's first vertex's normal), streaming a whole block when `stream` (out 16-byte
-/// aligned).
+/// The normals of a block's vertices p … p + Isa::Lanes: normalize(M·n) for their rest normals
+/// (rest: the first of the block's 3 rows x, y, z of vector_lanes floats, at lane p), the rest
+/// normal itself where M = I (bit for bit) or where M·n vanishes or overflows. M is lane `lane` of
+/// the group's maps for every vertex of a coarse block, or, for a fine block, each vertex's own
+/// (lanes = vertices). Writes the part's lanes [from, to) to out (its first vertex's normal),
+/// streaming them all when `stream` (out 16-byte aligned).
 template <class Isa>
-inline void normal_block(const GroupCofactors& c, std::size_t lane, bool fine, const float* rest,
-                         bool stream, float* out, std::size_t from, std::size_t to) {
-    Lanes8 x, y, z;
-    load8(rest, x);
-    load8(rest + vector_lanes, y);
-    load8(rest + 2 * vector_lanes, z);
+inline void normal_part(const GroupCofactors& c, std::size_t lane, bool fine, const float* rest,
+                        std::size_t p, bool stream, float* out, std::size_t from, std::size_t to) {
+    using V = typename Isa::Lanes;
+    using M = typename Isa::Mask;
+    V x, y, z;
+    load(rest, x);
+    load(rest + vector_lanes, y);
+    load(rest + 2 * vector_lanes, z);
     if (fine) {
-        Lanes8 m[9];
+        V m[9];
         for (int e = 0; e < 9; ++e)
-            load8(c.m[e], m[e]);
-        Mask8 moving;
-        std::memcpy(&moving, c.still, sizeof moving);
+            load(c.m[e] + p, m[e]);
+        M moving;
+        std::memcpy(&moving, c.still + p, sizeof moving);
         turn_normals<Isa>(m, ~moving, x, y, z);
     } else if (!c.still[lane]) {
         float m[9];
         for (int e = 0; e < 9; ++e)
             m[e] = c.m[e][lane];
-        turn_normals<Isa>(m, Mask8{} - 1, x, y, z);
+        turn_normals<Isa>(m, M{} - 1, x, y, z);
     }
-    store_block<Isa>(x, y, z, stream, out, from, to);
+    store_part<Isa>(x, y, z, stream, out, from, to);
 }
 
 // ---- A frame's work, chunk by chunk.
@@ -442,7 +460,9 @@ struct FrameWork {
 template <class Isa, bool positions, bool normals, class Run, class Controls>
 inline void run_blocks(const FrameWork<Run>& work, const Run& r, const Controls& d,
                        std::size_t width, std::size_t lo, std::size_t hi) {
-    constexpr std::size_t lanes = block_lanes;
+    using V = typename Isa::Lanes;
+    constexpr std::size_t lanes = block_lanes, part = lanes_of<V>;
+    static_assert(lanes % part == 0);
     const std::size_t base = r.first_vertex - r.first_vertex % lanes;
     const std::size_t end_block = (hi - base + lanes - 1) / lanes;
     const float* group = nullptr;
@@ -462,17 +482,25 @@ inline void run_blocks(const FrameWork<Run>& work, const Run& r, const Controls&
                 group_cofactors<Isa>(group, d, width, cofactors);
             }
         }
-        if constexpr (positions) {
-            Lanes8 x, y, z;
-            blend_block<Isa>(work.weights + r.weight_offset + block * (width + 3) * lanes, d, width,
-                             x, y, z);
-            store_block<Isa>(x, y, z, work.stream_positions, work.positions + 3 * v0, from, to);
-        }
-        if constexpr (normals) {
-            const std::size_t lane = entry & entry_lane_mask;
-            normal_block<Isa>(cofactors, lane, (entry & fine_block_bit) != 0,
-                              group + 3 * width * group_blocks + 3 * lanes * lane,
-                              work.stream_normals, work.normals + 3 * v0, from, to);
+        // The block a part (Isa::Lanes of its vertices) at a time: one in the AVX builds.
+        for (std::size_t p = 0; p < lanes; p += part) {
+            const std::size_t part_from = std::max(from, p) - p;
+            const std::size_t part_to = std::min(to, p + part);
+            if (part_to <= p || part_from >= part_to - p) continue;
+            if constexpr (positions) {
+                V x, y, z;
+                blend_block<Isa>(work.weights + r.weight_offset + block * (width + 3) * lanes + p,
+                                 d, width, x, y, z);
+                store_part<Isa>(x, y, z, work.stream_positions, work.positions + 3 * (v0 + p),
+                                part_from, part_to - p);
+            }
+            if constexpr (normals) {
+                const std::size_t lane = entry & entry_lane_mask;
+                normal_part<Isa>(cofactors, lane, (entry & fine_block_bit) != 0,
+                                 group + 3 * width * group_blocks + 3 * lanes * lane + p, p,
+                                 work.stream_normals, work.normals + 3 * (v0 + p), part_from,
+                                 part_to - p);
+            }
         }
     }
 }
@@ -490,7 +518,7 @@ inline void chunk_pass(const FrameWork<Run>& work, std::size_t chunk) {
         std::upper_bound(work.runs, work.runs + work.run_count, first,
                          [](std::size_t v, const Run& r) { return v < r.first_vertex; }) -
         work.runs);
-    SplatControls splat;
+    SplatControls<typename Isa::Lanes> splat;
     for (run = run == 0 ? 0 : run - 1; run < work.run_count && work.runs[run].first_vertex < last;
          ++run) {
         const Run& r = work.runs[run];
