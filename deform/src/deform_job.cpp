@@ -484,22 +484,22 @@ inline void run_blocks(const FrameWork<Run>& work, const Run& r, const Controls&
         }
         // The block a part (Isa::Lanes of its vertices) at a time: one in the AVX builds.
         for (std::size_t p = 0; p < lanes; p += part) {
+            if (to <= p || from >= p + part) continue;  // none of the part's lanes in [from, to)
             const std::size_t part_from = std::max(from, p) - p;
-            const std::size_t part_to = std::min(to, p + part);
-            if (part_to <= p || part_from >= part_to - p) continue;
+            const std::size_t part_to = std::min(to, p + part) - p;
             if constexpr (positions) {
                 V x, y, z;
                 blend_block<Isa>(work.weights + r.weight_offset + block * (width + 3) * lanes + p,
                                  d, width, x, y, z);
                 store_part<Isa>(x, y, z, work.stream_positions, work.positions + 3 * (v0 + p),
-                                part_from, part_to - p);
+                                part_from, part_to);
             }
             if constexpr (normals) {
                 const std::size_t lane = entry & entry_lane_mask;
                 normal_part<Isa>(cofactors, lane, (entry & fine_block_bit) != 0,
                                  group + 3 * width * group_blocks + 3 * lanes * lane + p, p,
                                  work.stream_normals, work.normals + 3 * (v0 + p), part_from,
-                                 part_to - p);
+                                 part_to);
             }
         }
     }
