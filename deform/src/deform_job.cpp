@@ -168,15 +168,15 @@ struct Avx2Isa {
     }
 };
 
-/// AVX-512 (F and VL): the AVX2 path's code and data moves, encoded with EVEX. Each control's
-/// broadcast goes into its multiply as a memory operand ({1to8}) instead of an instruction of its
-/// own, and the compiler has 32 vector registers. The same instructions lane by lane (no FMA), so
-/// the same bits.
+/// AVX-512 (F and VL): the AVX2 path's 8-lane code encoded with EVEX, and its own interleaving
+/// stores. Each control's broadcast goes into its multiply as a memory operand ({1to8}) instead of
+/// an instruction of its own, and the compiler has 32 vector registers. The same operations lane by
+/// lane (no FMA), so the same bits.
 struct Avx512Isa {
     using Lanes = Lanes8;
     using Mask = Mask8;
     /// Controls looked up: the multiplies broadcast them from memory ({1to8}) for nothing, where a
-    /// SplatControls table measured 0–8 % slower.
+    /// SplatControls table measured 4–10 % slower on two threads.
     static constexpr bool splat_controls = false;
     __attribute__((target("avx512f,avx512vl,avx2"))) static void inverse_sqrt(const Lanes8& x,
                                                                               Lanes8& result) {
